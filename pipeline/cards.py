@@ -1,0 +1,419 @@
+"""Control points -> card meshes: the inverse of the parameterization (DESIGN section 5).
+
+All functions work on every card of a hairstyle at once. Cards are given as one
+concatenated array of points plus ``lengths`` (points per card, in order); a card's
+points run root to tip.
+
+Worked layout for two cards of lengths (3, 2)::
+
+    points   p0 p1 p2 | p3 p4
+    card     0  0  0  | 1  1
+    first    T  F  F  | T  F
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+#: smoothness weight of the normal solve (paper, supplementary C)
+NORMAL_SMOOTHNESS = 1.0
+#: points of a card used for the PCA that fixes its first normal
+PCA_POINTS = 5
+#: five-point stencil of the tangent (forward orientation: root -> tip)
+TANGENT_STENCIL = np.array([1.0 / 12.0, -2.0 / 3.0, 0.0, 2.0 / 3.0, -1.0 / 12.0])
+#: below this length a vector is treated as zero
+EPS = 1e-12
+
+
+def card_index(lengths: np.ndarray) -> np.ndarray:
+    """Card of each point.
+
+    Parameters
+    ----------
+    lengths : (c,) int
+        Points per card.
+
+    Returns
+    -------
+    card : (p,) int64
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    return np.repeat(np.arange(len(lengths)), lengths)
+
+
+def card_offsets(lengths: np.ndarray) -> np.ndarray:
+    """Index of each card's first point, (c,) int64."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    return np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+
+
+def _normalize(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > EPS, v / np.maximum(n, EPS), 0.0)
+
+
+def tangents(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Unit tangents by the five-point stencil, window clamped at the card ends.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    lengths : (c,) int
+
+    Returns
+    -------
+    tau : (p, 3) float64
+        Pointing from root to tip; zero for single-point cards.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    card = card_index(lengths)
+    start = card_offsets(lengths)[card]
+    end = start + np.asarray(lengths, dtype=np.int64)[card] - 1
+    idx = np.arange(len(points))[:, None] + np.arange(-2, 3)[None, :]  # (p, 5)
+    idx = np.clip(idx, start[:, None], end[:, None])
+    tau = np.einsum("k,pkd->pd", TANGENT_STENCIL, points[idx])
+    return _normalize(tau)
+
+
+def _first_normals(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """PCA normal of each card's first points, signed by the turn of its first bend.
+
+    Returns
+    -------
+    n1 : (c, 3) float64
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    offsets = card_offsets(lengths)
+    c = len(lengths)
+    m = np.minimum(lengths, PCA_POINTS)
+    idx = offsets[:, None] + np.minimum(
+        np.arange(PCA_POINTS)[None, :], np.maximum(m - 1, 0)[:, None]
+    )
+    pts = points[idx]  # (c, 5, 3), the last point repeated on short cards
+    valid = np.arange(PCA_POINTS)[None, :] < m[:, None]
+    w = valid[..., None].astype(np.float64)
+    mean = (pts * w).sum(1) / np.maximum(m, 1)[:, None]
+    centred = (pts - mean[:, None, :]) * w
+    cov = np.einsum("cki,ckj->cij", centred, centred)
+    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
+    n1 = vecs[:, :, 0]
+    # sign: along the binormal of the first bend, so that it is geometric, not solver noise
+    d1 = pts[:, 1] - pts[:, 0]
+    d2 = pts[:, np.minimum(2, PCA_POINTS - 1)] - pts[:, 1]
+    turn = np.cross(d1, d2)
+    sign = np.where(np.einsum("ci,ci->c", n1, turn) < 0, -1.0, 1.0)
+    n1 = n1 * sign[:, None]
+    # cards of one or two points: any direction perpendicular to the first segment
+    fallback = np.cross(_normalize(d1), np.array([0.0, 1.0, 0.0]))
+    fallback = np.where(
+        np.linalg.norm(fallback, axis=1, keepdims=True) > 1e-6,
+        fallback,
+        np.array([1.0, 0.0, 0.0]),
+    )
+    n1 = np.where((lengths < 3)[:, None], _normalize(fallback), n1)
+    return n1 if c else np.zeros((0, 3))
+
+
+def solve_normals(
+    points: np.ndarray, lengths: np.ndarray, *, smoothness: float = NORMAL_SMOOTHNESS
+) -> np.ndarray:
+    """Smooth normals of all cards in one sparse least-squares solve (DESIGN section 5).
+
+    Minimizes ``sum n_i^T D_i n_i + lambda sum ||n_i - n_{i+1}||^2`` with
+    ``D_i = d_prev d_prev^T + d_next d_next^T``; the block-tridiagonal system has
+    ``A[i][i] = D_i + 2 lambda I`` and ``A[i][i+1] = A[i+1][i] = -lambda I``. The first
+    normal of each card is fixed from PCA of its first points; all other normals of all
+    cards are one block-diagonal system.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    lengths : (c,) int
+    smoothness : float
+        lambda.
+
+    Returns
+    -------
+    normals : (p, 3) float64, unit length
+    """
+    points = np.asarray(points, dtype=np.float64)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    p = len(points)
+    if p == 0:
+        return np.zeros((0, 3))
+    card = card_index(lengths)
+    offsets = card_offsets(lengths)
+    first = np.zeros(p, dtype=bool)
+    first[offsets[lengths > 0]] = True
+    last = np.zeros(p, dtype=bool)
+    last[(offsets + lengths - 1)[lengths > 0]] = True
+
+    d_prev = np.zeros((p, 3))
+    d_prev[1:] = points[1:] - points[:-1]
+    d_prev[first] = 0.0
+    d_next = np.zeros((p, 3))
+    d_next[:-1] = points[:-1] - points[1:]
+    d_next[last] = 0.0
+    dmat = np.einsum("pi,pj->pij", d_prev, d_prev) + np.einsum("pi,pj->pij", d_next, d_next)
+
+    n1 = _first_normals(points, lengths)
+    normals = np.zeros((p, 3))
+    normals[first] = n1[card[first]]
+
+    unknown = ~first
+    if unknown.any():
+        uidx = np.full(p, -1, dtype=np.int64)
+        uidx[unknown] = np.arange(unknown.sum())
+        q = int(unknown.sum())
+        lam = float(smoothness)
+        # diagonal blocks D_i + 2 lambda I
+        rows_b = (3 * uidx[unknown])[:, None, None] + np.arange(3)[None, :, None]
+        cols_b = (3 * uidx[unknown])[:, None, None] + np.arange(3)[None, None, :]
+        vals_b = dmat[unknown] + 2.0 * lam * np.eye(3)[None]
+        rows = [np.broadcast_to(rows_b, vals_b.shape).ravel()]
+        cols = [np.broadcast_to(cols_b, vals_b.shape).ravel()]
+        vals = [vals_b.ravel()]
+        # off-diagonal -lambda I between consecutive unknowns of one card
+        i = np.nonzero(~last[:-1] & unknown[:-1])[0]  # i and i+1 both unknown
+        for a, b in ((i, i + 1), (i + 1, i)):
+            rr = 3 * uidx[a][:, None] + np.arange(3)[None, :]
+            cc = 3 * uidx[b][:, None] + np.arange(3)[None, :]
+            rows.append(rr.ravel())
+            cols.append(cc.ravel())
+            vals.append(np.full(rr.size, -lam))
+        mat = sp.csc_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(3 * q, 3 * q),
+        )
+        # right-hand side: the fixed first normal couples into the second point
+        rhs = np.zeros((q, 3))
+        second = np.nonzero(first[:-1] & ~last[:-1])[0] + 1
+        rhs[uidx[second]] = lam * normals[second - 1]
+        sol = spla.spsolve(mat, rhs.ravel()).reshape(q, 3)
+        normals[unknown] = sol
+    return _normalize(normals)
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Per-point reconstruction frame: width direction omega and thickness direction psi."""
+
+    tangent: np.ndarray  # (p, 3)
+    omega: np.ndarray  # (p, 3)
+    psi: np.ndarray  # (p, 3)
+
+
+def frames(points: np.ndarray, lengths: np.ndarray) -> Frames:
+    """omega_i = n_i (solved normal), psi_i = n_i x tau_i, both unit length."""
+    tau = tangents(points, lengths)
+    n = solve_normals(points, lengths)
+    psi = _normalize(np.cross(n, tau))
+    return Frames(tangent=tau, omega=n, psi=psi)
+
+
+def ring_vertices(
+    points: np.ndarray,
+    width: np.ndarray,
+    thickness: np.ndarray,
+    fr: Frames,
+    *,
+    k: np.ndarray,
+    apex_side: np.ndarray,
+) -> np.ndarray:
+    """Ring vertices of every point, padded to the largest ring size.
+
+    Diamonds (k = 4): ``[p + w/2 w, p + t/2 y, p - w/2 w, p - t/2 y]`` (w = omega,
+    y = psi). Triangles (k = 3): base along one axis, apex on the other, by
+    ``apex_side`` (+-1: apex along +-psi, base = width; +-2: apex along +-omega, base =
+    thickness). Other k (test data only): a regular polygon with radii w/2 and t/2.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    width, thickness : (p,) float64
+    fr : Frames
+    k : (p,) int
+        Ring size of each point's card.
+    apex_side : (p,) int
+        Apex side of each point's card (triangles only).
+
+    Returns
+    -------
+    verts : (p, kmax, 3) float64
+    """
+    k = np.asarray(k, dtype=np.int64)
+    kmax = int(k.max()) if len(k) else 4
+    kmax = max(kmax, 4)
+    hw = (np.asarray(width, dtype=np.float64) / 2.0)[:, None]
+    ht = (np.asarray(thickness, dtype=np.float64) / 2.0)[:, None]
+    om, ps = fr.omega, fr.psi
+    out = np.repeat(points[:, None, :], kmax, axis=1).astype(np.float64)
+    # diamonds
+    dia = k == 4
+    out[dia, 0] += (hw * om)[dia]
+    out[dia, 1] += (ht * ps)[dia]
+    out[dia, 2] -= (hw * om)[dia]
+    out[dia, 3] -= (ht * ps)[dia]
+    # triangles
+    side = np.asarray(apex_side, dtype=np.int64)
+    sgn = np.where(side < 0, -1.0, 1.0)[:, None]
+    tri_t = (k == 3) & (np.abs(side) != 2)  # base along omega, apex along psi
+    tri_w = (k == 3) & (np.abs(side) == 2)  # base along psi, apex along omega
+    out[tri_t, 0] += (hw * om)[tri_t]
+    out[tri_t, 1] += (sgn * ht * ps)[tri_t]
+    out[tri_t, 2] -= (hw * om)[tri_t]
+    out[tri_w, 0] += (ht * ps)[tri_w]
+    out[tri_w, 1] += (sgn * hw * om)[tri_w]
+    out[tri_w, 2] -= (ht * ps)[tri_w]
+    # any other ring size: a polygon (used to build irregular test cards)
+    other = (k != 3) & (k != 4) & (k > 1)
+    if other.any():
+        ang = 2.0 * np.pi * np.arange(kmax)[None, :] / k[other][:, None]  # (o, kmax)
+        out[other] += (
+            np.cos(ang)[..., None] * (hw * om)[other][:, None, :]
+            + np.sin(ang)[..., None] * (ht * ps)[other][:, None, :]
+        )
+    return out
+
+
+def _band_template(ka: int, kb: int) -> np.ndarray:
+    """Local triangles joining a ring of ka vertices to the next of kb; (f, 3) of
+    (ring, slot) codes: value = slot for ring a, kmax + slot for ring b."""
+    big = 1000
+    if ka == kb:
+        i = np.arange(ka)
+        j = (i + 1) % ka
+        t1 = np.stack([i, big + i, j], axis=1)
+        t2 = np.stack([j, big + i, big + j], axis=1)
+        return np.concatenate([t1, t2])
+    if ka == 1:  # apex at the start
+        i = np.arange(kb)
+        return np.stack([np.zeros(kb, dtype=np.int64), big + i, big + (i + 1) % kb], axis=1)
+    if kb == 1:  # apex at the end
+        i = np.arange(ka)
+        return np.stack([i, np.full(ka, big), (i + 1) % ka], axis=1)
+    raise ValueError(f"no band between rings of {ka} and {kb} vertices")
+
+
+def _cap_template(k: int, *, start: bool) -> np.ndarray:
+    """Fan closing a ring of k vertices; (k - 2, 3) slots."""
+    i = np.arange(1, k - 1)
+    tri = np.stack([np.zeros(k - 2, dtype=np.int64), i, i + 1], axis=1)
+    return tri if start else tri[:, [0, 2, 1]]
+
+
+@dataclass(frozen=True)
+class CardMesh:
+    """Triangles of a set of cards."""
+
+    vertices: np.ndarray  # (v, 3) float64
+    faces: np.ndarray  # (f, 3) int64
+    face_card: np.ndarray  # (f,) int64
+    vertex_card: np.ndarray  # (v,) int64
+    vertex_point: np.ndarray  # (v,) int64 control point of each vertex
+    vertex_slot: np.ndarray  # (v,) int64 position in its ring
+
+
+def build_mesh(
+    points: np.ndarray,
+    width: np.ndarray,
+    thickness: np.ndarray,
+    lengths: np.ndarray,
+    *,
+    card_k: np.ndarray | None = None,
+    apex_side: np.ndarray | None = None,
+    fr: Frames | None = None,
+) -> CardMesh:
+    """Card meshes from control points (DESIGN section 5).
+
+    A point with w = t = 0 at a card end collapses its ring to one apex vertex.
+    Consecutive rings are joined by 2k triangles, an apex by k; a full end ring is
+    closed by a flat fan. Faces wind outward.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    width, thickness : (p,) float64
+    lengths : (c,) int
+    card_k : (c,) int, optional
+        Ring size per card (default 4: the standardized diamonds).
+    apex_side : (c,) int, optional
+        For k = 3 cards, where the apex lies (see :func:`ring_vertices`).
+    fr : Frames, optional
+        Precomputed frames of ``points``.
+
+    Returns
+    -------
+    CardMesh
+    """
+    points = np.asarray(points, dtype=np.float64)
+    width = np.asarray(width, dtype=np.float64)
+    thickness = np.asarray(thickness, dtype=np.float64)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    c = len(lengths)
+    card_k = np.full(c, 4, dtype=np.int64) if card_k is None else np.asarray(card_k, np.int64)
+    apex_side = np.zeros(c, dtype=np.int64) if apex_side is None else np.asarray(apex_side)
+    card = card_index(lengths)
+    offsets = card_offsets(lengths)
+    fr = frames(points, lengths) if fr is None else fr
+    kp = card_k[card]
+    verts = ring_vertices(points, width, thickness, fr, k=kp, apex_side=apex_side[card])
+
+    first = np.zeros(len(points), dtype=bool)
+    first[offsets] = True
+    last = np.zeros(len(points), dtype=bool)
+    last[offsets + lengths - 1] = True
+    collapsed = (width <= 0.0) & (thickness <= 0.0) & (first | last) & (lengths[card] > 1)
+    size = np.where(collapsed, 1, kp)  # vertices of each ring
+    ring_start = np.concatenate([[0], np.cumsum(size)[:-1]])
+    kmax = verts.shape[1]
+    slot_mask = np.arange(kmax)[None, :] < size[:, None]
+    vertices = verts[slot_mask]
+    vertex_point = np.repeat(np.arange(len(points)), size)
+    vertex_slot = np.nonzero(slot_mask)[1]
+
+    faces, face_card = [], []
+    # bands between consecutive points of one card
+    a = np.nonzero(~last)[0]
+    b = a + 1
+    big = 1000
+    for ka, kb in set(zip(size[a].tolist(), size[b].tolist(), strict=True)):
+        sel = (size[a] == ka) & (size[b] == kb)
+        if ka == 1 and kb == 1:
+            continue
+        tpl = _band_template(ka, kb)  # (f, 3)
+        on_b = tpl >= big
+        local = np.where(on_b, tpl - big, tpl)
+        base = np.where(
+            on_b[None], ring_start[b[sel]][:, None, None], ring_start[a[sel]][:, None, None]
+        )
+        faces.append((base + local[None]).reshape(-1, 3))
+        face_card.append(np.repeat(card[a[sel]], len(tpl)))
+    # flat caps on full end rings
+    for is_start, mask in ((True, first), (False, last)):
+        ends = np.nonzero(mask & (size > 2))[0]
+        for k in np.unique(size[ends]).tolist():
+            sel = ends[size[ends] == k]
+            tpl = _cap_template(k, start=is_start)
+            faces.append((ring_start[sel][:, None, None] + tpl[None]).reshape(-1, 3))
+            face_card.append(np.repeat(card[sel], len(tpl)))
+    if faces:
+        faces_arr = np.concatenate(faces).astype(np.int64)
+        face_card_arr = np.concatenate(face_card).astype(np.int64)
+        order = np.argsort(face_card_arr, kind="stable")
+        faces_arr, face_card_arr = faces_arr[order], face_card_arr[order]
+    else:
+        faces_arr = np.zeros((0, 3), dtype=np.int64)
+        face_card_arr = np.zeros(0, dtype=np.int64)
+    return CardMesh(
+        vertices=vertices,
+        faces=faces_arr,
+        face_card=face_card_arr,
+        vertex_card=card[vertex_point],
+        vertex_point=vertex_point,
+        vertex_slot=vertex_slot,
+    )

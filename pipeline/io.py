@@ -1,0 +1,115 @@
+"""Artifact I/O: atomic Parquet writes, stage directories, input discovery."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import schemas
+
+INPUT_SUFFIXES = (".vrm", ".glb", ".gltf")
+PARTS_DIR = "parts"
+REPORT_FILE = "report.parquet"
+#: Parquet settings shared by every artifact (deterministic bytes for equal tables)
+PARQUET_OPTIONS = {"compression": "zstd", "write_statistics": True, "use_dictionary": True}
+
+
+def atomic_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
+def write_table(
+    table: pa.Table,
+    path: str | Path,
+    *,
+    row_group_size: int | None = None,
+    metadata: dict[bytes, bytes] | None = None,
+) -> Path:
+    """Write Parquet under a temporary name, fsync, then rename into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if metadata:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), **metadata})
+    tmp = atomic_path(path)
+    try:
+        pq.write_table(table, tmp, row_group_size=row_group_size, **PARQUET_OPTIONS)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_json(obj, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_path(path)
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def part_path(stage_dir: str | Path, index: int) -> Path:
+    return Path(stage_dir) / PARTS_DIR / f"part-{index:05d}.parquet"
+
+
+def stage_parts(stage_dir: str | Path) -> list[Path]:
+    """The part files of a stage artifact, in index order."""
+    return sorted((Path(stage_dir) / PARTS_DIR).glob("part-*.parquet"))
+
+
+def reset_dir(path: str | Path) -> Path:
+    """Empty a stage's output directory (DVC also removes outs before running a stage)."""
+    import shutil
+
+    path = Path(path)
+    if path.exists():
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+    return path
+
+
+def report_table(rows: Sequence[dict]) -> pa.Table:
+    return pa.Table.from_pylist(list(rows), schema=schemas.REPORT_SCHEMA)
+
+
+def read_report(stage_dir: str | Path) -> list[dict]:
+    path = Path(stage_dir) / REPORT_FILE
+    if not path.exists():
+        return []
+    return schemas.read_table(path, schemas.REPORT_SCHEMA).to_pylist()
+
+
+def write_report(rows: Sequence[dict], stage_dir: str | Path) -> Path:
+    rows = sorted(rows, key=lambda r: r["source"])
+    return write_table(report_table(rows), Path(stage_dir) / REPORT_FILE)
+
+
+def input_files(root: str | Path) -> list[str]:
+    """Character files under ``root`` (relative POSIX paths, sorted)."""
+    root = Path(root)
+    found = [
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*")
+        if p.is_file() and p.suffix.lower() in INPUT_SUFFIXES and not p.name.startswith(".")
+    ]
+    return sorted(found)
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

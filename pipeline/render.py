@@ -1,0 +1,97 @@
+"""Preview renders of hair meshes: flat-shaded, one colour per card, painter's algorithm."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+#: view name -> (right axis, up axis, towards-viewer axis) as signed axis vectors
+VIEWS = {
+    "front": (np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0])),
+    "side": (np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])),
+    "back": (np.array([-1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, -1.0])),
+    "top": (np.array([1.0, 0, 0]), np.array([0, 0, -1.0]), np.array([0, 1.0, 0])),
+}
+LIGHT = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
+
+
+def card_colors(n: int, seed: int = 0) -> np.ndarray:
+    """(n, 3) distinct-ish colours, one per card."""
+    import matplotlib
+
+    rng = np.random.default_rng(seed)
+    cmap = matplotlib.colormaps["tab20"]
+    return np.array([cmap(i % 20)[:3] for i in rng.permutation(max(n, 1))])[:n]
+
+
+def draw_mesh(ax, vertices, faces, face_group, *, view: str, colors=None, title: str | None = None):
+    """Draw triangles on a matplotlib axis, seen from ``view``."""
+    from matplotlib.collections import PolyCollection
+
+    right, up, toward = VIEWS[view]
+    tri = vertices[faces]  # (f, 3, 3)
+    xy = np.stack([tri @ right, tri @ up], axis=-1)
+    depth = (tri @ toward).mean(1)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-18)
+    facing = normal @ toward
+    # a light fixed to the camera, so every view is lit from the front
+    cam_light = LIGHT[0] * right + LIGHT[1] * up + LIGHT[2] * toward
+    shade = 0.35 + 0.65 * np.abs(normal @ cam_light)
+    groups = np.asarray(face_group)
+    colors = card_colors(int(groups.max()) + 1 if len(groups) else 1) if colors is None else colors
+    rgb = colors[groups] * shade[:, None] * np.where(facing < 0, 0.8, 1.0)[:, None]
+    order = np.argsort(depth, kind="stable")
+    ax.add_collection(
+        PolyCollection(xy[order], facecolors=np.clip(rgb[order], 0, 1), edgecolors="none")
+    )
+    if len(xy):
+        lo, hi = xy.reshape(-1, 2).min(0), xy.reshape(-1, 2).max(0)
+        pad = 0.05 * max(hi - lo)
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        ax.set_title(title, fontsize=8)
+
+
+def render_sheet(
+    meshes: Sequence[tuple],
+    out: str | Path,
+    *,
+    views: Sequence[str] = ("front", "side", "top"),
+    dpi: int = 110,
+) -> Path:
+    """A grid of renders: one row per mesh ``(label, vertices, faces, face_group[, colors])``,
+    one column per view. Written atomically as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    fig, axes = plt.subplots(
+        len(meshes), len(views), figsize=(3.0 * len(views), 3.0 * len(meshes)), squeeze=False
+    )
+    for row, (label, v, f, g, *colors) in enumerate(meshes):
+        for col, view in enumerate(views):
+            draw_mesh(
+                axes[row, col],
+                v,
+                f,
+                g,
+                view=view,
+                colors=colors[0] if colors else None,
+                title=f"{label} - {view}",
+            )
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    tmp.replace(out)
+    return out

@@ -1,0 +1,273 @@
+"""Extract: hair triangles of a VRM/GLB/glTF character, in the canonical normalized frame.
+
+Canonical frame: y up, the character facing +z, centred on its whole bounding box (all
+mesh vertices and all node positions) and scaled so its largest extent is 1. VRM 0.x
+characters face -z and are turned 180 degrees about y; humanoid bones, where mapped,
+decide over the version.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.gltf import (
+    MODE_TRIANGLES,
+    Document,
+    GltfError,
+    accessor_count,
+    humanoid_nodes,
+    load_document,
+    read_accessor,
+    vrm_version,
+    world_matrices,
+)
+from pipeline.io import sha256_bytes
+from pipeline.params import ExtractParams
+from pipeline.records import HairMesh, Identity, Rejected, empty_stats
+from schemas import NormSource, Reason
+
+log = logging.getLogger(__name__)
+
+STAGE = "extract"
+#: humanoid bone pairs whose left - right x difference tells the facing
+FACING_BONES = (
+    ("leftEye", "rightEye"),
+    ("leftUpperArm", "rightUpperArm"),
+    ("leftHand", "rightHand"),
+    ("leftUpperLeg", "rightUpperLeg"),
+)
+ROT_Y180 = np.diag([-1.0, 1.0, -1.0])
+
+
+def hairstyle_id(sha256: str) -> str:
+    """Stable id of a hairstyle: the first 16 hex digits of its file's sha256."""
+    return f"h{sha256[:16]}"
+
+
+def placeholder_identity(source: str, sha256: str) -> Identity:
+    """Identity of a file rejected before it was normalized."""
+    return Identity(hairstyle_id(sha256), source, sha256, np.zeros(3), 1.0, NormSource.HAIR.value)
+
+
+@dataclass(frozen=True)
+class _Prim:
+    node: int
+    node_name: str
+    material: str
+    spec: dict
+    world: np.ndarray  # (4, 4)
+
+
+def _primitives(doc: Document, worlds: dict[int, np.ndarray]) -> list[_Prim]:
+    nodes, meshes = doc.json.get("nodes", []), doc.json.get("meshes", [])
+    materials = doc.json.get("materials", [])
+    out = []
+    for idx, world in sorted(worlds.items()):
+        node = nodes[idx]
+        if "mesh" not in node:
+            continue
+        mesh_i = node["mesh"]
+        if not isinstance(mesh_i, int) or not 0 <= mesh_i < len(meshes):
+            raise GltfError(
+                Reason.UNREADABLE, f"node {idx} names mesh {mesh_i!r}, which does not exist"
+            )
+        # a skinned mesh is taken in its bind pose: glTF ignores the node's transform
+        m = np.eye(4) if "skin" in node else world
+        for prim in meshes[mesh_i].get("primitives", []):
+            mat_i = prim.get("material")
+            mat = (
+                materials[mat_i].get("name", "")
+                if isinstance(mat_i, int) and 0 <= mat_i < len(materials)
+                else ""
+            )
+            out.append(_Prim(idx, str(node.get("name", "")), str(mat), prim, m))
+    return out
+
+
+def _is_hair(prim: _Prim, include: re.Pattern, exclude: re.Pattern) -> bool:
+    names = (prim.material, prim.node_name)
+    return any(include.search(n) for n in names) and not any(exclude.search(n) for n in names)
+
+
+def _box_corners(lo, hi) -> np.ndarray:
+    return np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+
+
+def _transform(points: np.ndarray, m: np.ndarray) -> np.ndarray:
+    return points @ m[:3, :3].T + m[:3, 3]
+
+
+def _positions_bounds(doc: Document, prim: _Prim) -> np.ndarray | None:
+    """World-space box corners of a (non-hair) primitive from its accessor bounds."""
+    acc_i = prim.spec.get("attributes", {}).get("POSITION")
+    if not isinstance(acc_i, int):
+        return None
+    acc = doc.json["accessors"][acc_i] if 0 <= acc_i < len(doc.json.get("accessors", [])) else {}
+    lo, hi = acc.get("min"), acc.get("max")
+    if isinstance(lo, list) and isinstance(hi, list) and len(lo) == 3 and len(hi) == 3:
+        corners = _box_corners(np.asarray(lo, float), np.asarray(hi, float))
+    else:
+        corners = read_accessor(doc, acc_i).astype(np.float64)
+    return _transform(corners, prim.world)
+
+
+def _decode_hair(
+    doc: Document, prims: list[_Prim], max_vertices: int
+) -> tuple[np.ndarray, np.ndarray]:
+    counts = []
+    for p in prims:
+        if p.spec.get("mode", MODE_TRIANGLES) != MODE_TRIANGLES:
+            raise GltfError(
+                Reason.INVALID_GEOMETRY,
+                f"primitive of {p.node_name!r} is not triangles (mode {p.spec.get('mode')})",
+            )
+        acc_i = p.spec.get("attributes", {}).get("POSITION")
+        if not isinstance(acc_i, int):
+            raise GltfError(
+                Reason.INVALID_GEOMETRY, f"primitive of {p.node_name!r} has no POSITION"
+            )
+        counts.append(accessor_count(doc, acc_i))
+    if sum(counts) > max_vertices:
+        raise GltfError(
+            Reason.INVALID_GEOMETRY, f"{sum(counts)} hair vertices exceed the cap of {max_vertices}"
+        )
+    verts, faces, offset = [], [], 0
+    for p, n in zip(prims, counts, strict=True):
+        pos = read_accessor(doc, p.spec["attributes"]["POSITION"])
+        if pos.shape[1] != 3 or pos.dtype.kind != "f":
+            raise GltfError(Reason.INVALID_GEOMETRY, "POSITION is not a float VEC3")
+        if not np.isfinite(pos).all():
+            raise GltfError(Reason.INVALID_GEOMETRY, f"NaN or Inf coordinates in {p.material!r}")
+        if "indices" in p.spec:
+            idx = read_accessor(doc, p.spec["indices"])
+            if idx.shape[1] != 1 or idx.dtype.kind not in "iu":
+                raise GltfError(Reason.INVALID_GEOMETRY, "indices are not integer scalars")
+            idx = idx.ravel().astype(np.int64)
+        else:
+            idx = np.arange(n, dtype=np.int64)
+        if len(idx) == 0 or len(idx) % 3:
+            raise GltfError(
+                Reason.INVALID_GEOMETRY,
+                f"primitive {p.material!r} has {len(idx)} indices (empty or not triangles)",
+            )
+        if idx.min() < 0 or idx.max() >= n:
+            raise GltfError(
+                Reason.INVALID_GEOMETRY,
+                f"index {int(idx.max())} out of range for {n} vertices in {p.material!r}",
+            )
+        verts.append(_transform(pos.astype(np.float64), p.world))
+        faces.append(idx.reshape(-1, 3) + offset)
+        offset += n
+    return np.concatenate(verts), np.concatenate(faces)
+
+
+def _faces_minus_z(doc: Document, worlds: dict[int, np.ndarray]) -> bool:
+    """Whether the character faces -z: humanoid left/right bones if mapped, else VRM version."""
+    bones = humanoid_nodes(doc)
+    for left, right in FACING_BONES:
+        if left in bones and right in bones and bones[left] in worlds and bones[right] in worlds:
+            dx = worlds[bones[left]][0, 3] - worlds[bones[right]][0, 3]
+            if abs(dx) > 1e-6:
+                return bool(dx < 0)  # facing +z puts the left side at +x
+    return vrm_version(doc) == "0.x"
+
+
+def extract_document(doc: Document, source: str, sha256: str, p: ExtractParams) -> HairMesh:
+    include = re.compile(p.include, re.IGNORECASE)
+    exclude = re.compile(p.exclude, re.IGNORECASE)
+    worlds = world_matrices(doc)
+    prims = _primitives(doc, worlds)
+    hair = [q for q in prims if _is_hair(q, include, exclude)]
+    if not hair:
+        raise GltfError(Reason.NO_HAIR, f"no primitive's material or node matches {p.include!r}")
+    vertices, faces = _decode_hair(doc, hair, p.max_vertices)
+
+    rest = [q for q in prims if q not in hair]
+    others = [c for q in rest if (c := _positions_bounds(doc, q)) is not None]
+    # node positions: joints and empties; a mesh node's geometry speaks for it
+    nodes = doc.json.get("nodes", [])
+    joints = np.array([w[:3, 3] for i, w in worlds.items() if "mesh" not in nodes[i]]).reshape(
+        -1, 3
+    )
+    # a body: any mesh that is not hair at all (the scalp cap does not count)
+    if any(not include.search(q.material) and not include.search(q.node_name) for q in rest):
+        source_kind = NormSource.CHARACTER
+    elif doc.json.get("skins") or humanoid_nodes(doc):
+        source_kind = NormSource.SKELETON
+    else:
+        source_kind = NormSource.HAIR
+    cloud = [vertices]
+    if source_kind != NormSource.HAIR:
+        cloud += others + [joints]
+    pts = np.concatenate(cloud)
+    if not np.isfinite(pts).all():
+        raise GltfError(Reason.INVALID_GEOMETRY, "NaN or Inf in node transforms or mesh bounds")
+    lo, hi = pts.min(0), pts.max(0)
+    extent = float((hi - lo).max())
+    if extent <= 0:
+        raise GltfError(Reason.INVALID_GEOMETRY, "the character has zero extent")
+    center = (lo + hi) / 2.0
+    scale = 1.0 / extent
+    rot = ROT_Y180 if _faces_minus_z(doc, worlds) else np.eye(3)
+    normalized = ((vertices - center) * scale) @ rot.T
+    ident = Identity(hairstyle_id(sha256), source, sha256, rot @ center, scale, source_kind.value)
+    stats = empty_stats()
+    return HairMesh(ident, normalized, faces.astype(np.int64), stats)
+
+
+def extract_file(path: str | Path, source: str, p: ExtractParams, *, strict: bool = False):
+    """One input file -> :class:`HairMesh` or :class:`Rejected`; never raises unless strict."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        if strict:
+            raise
+        return Rejected(
+            placeholder_identity(source, "0" * 64), Reason.UNREADABLE, STAGE, f"cannot read: {exc}"
+        )
+    sha = sha256_bytes(data)
+    try:
+        doc = load_document(path, data)
+        return extract_document(doc, source, sha, p)
+    except GltfError as exc:
+        if strict:
+            raise
+        return Rejected(placeholder_identity(source, sha), exc.reason, STAGE, exc.message)
+    except (
+        ValueError,
+        TypeError,
+        KeyError,
+        IndexError,
+        AttributeError,
+        OverflowError,
+        MemoryError,
+        RecursionError,
+    ) as exc:
+        # a malformed document the checks above did not name: still one report row
+        if strict:
+            raise
+        log.warning("%s: unreadable (%s: %s)", source, type(exc).__name__, exc)
+        return Rejected(
+            placeholder_identity(source, sha),
+            Reason.UNREADABLE,
+            STAGE,
+            f"malformed glTF ({type(exc).__name__}: {exc})",
+        )
+
+
+def main() -> None:
+    from pipeline.stage import run_stage
+
+    run_stage(STAGE)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""Gates: vertex recall, then outlier widths/thicknesses, then the point budget."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.cards import card_index
+from pipeline.params import GatesParams
+from pipeline.records import Cards, Rejected, with_stats
+from schemas import Reason
+from stages.standardize import unit_dims
+
+STAGE = "gates"
+
+
+def gate_cards(cards: Cards, p: GatesParams) -> Cards | Rejected:
+    """Pass the hairstyle on, or reject it with the first gate it fails."""
+    point_k = cards.card_k[card_index(cards.card_length)]
+    da, db = unit_dims(cards.axis_a, cards.axis_b, point_k, standardized=cards.standardized)
+    big = float(np.maximum(da, db).max()) if len(da) else 0.0
+    small = float(np.minimum(da, db).max()) if len(da) else 0.0
+    n_points = int(len(cards.points))
+    cards = with_stats(cards, max_width=big, max_thickness=small, n_points=n_points)
+    recall = cards.stats["recall"]
+    if recall < p.min_recall:
+        msg = f"vertex recall {recall:.4f} < {p.min_recall}"
+        return Rejected(cards.ident, Reason.LOW_RECALL, STAGE, msg, cards.stats)
+    if big > p.max_width_thickness:
+        msg = f"a width or thickness of {big:.4f} > {p.max_width_thickness}"
+        return Rejected(cards.ident, Reason.OUTLIER_WIDTH_THICKNESS, STAGE, msg, cards.stats)
+    if n_points > p.max_points:
+        msg = f"{n_points} control points > {p.max_points}"
+        return Rejected(cards.ident, Reason.TOO_MANY_POINTS, STAGE, msg, cards.stats)
+    return cards
+
+
+def main() -> None:
+    from pipeline.stage import run_stage
+
+    run_stage(STAGE)
+
+
+if __name__ == "__main__":
+    main()

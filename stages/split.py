@@ -1,0 +1,94 @@
+"""Split: edge-connected components of faces, each with its own vertex copies.
+
+Cards that touch at a single vertex (a tuft meeting at one tip) share no edge, so they
+come out as separate components, each keeping its own copy of the shared vertex.
+A component is watertight when every edge of it is used by exactly two of its faces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from pipeline.params import SplitParams
+from pipeline.records import Components, HairMesh, with_stats
+
+STAGE = "split"
+
+
+def face_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique undirected edges and, for each face, the ids of its three edges.
+
+    Returns
+    -------
+    edges : (e, 2) int64, sorted pairs
+    face_edge : (m, 3) int64
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    pairs = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1).reshape(-1, 2)  # (3m, 2)
+    pairs.sort(axis=1)
+    edges, inverse = np.unique(pairs, axis=0, return_inverse=True)
+    return edges, inverse.reshape(-1, 3)
+
+
+def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Component of each face (faces joined through shared edges) and watertightness.
+
+    Returns
+    -------
+    face_component : (m,) int64, components numbered by their first face
+    watertight : (c,) bool
+    """
+    m = len(faces)
+    if m == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
+    edges, face_edge = face_edges(faces)
+    e = len(edges)
+    # bipartite face-edge graph: nodes 0..m-1 are faces, m..m+e-1 edges
+    rows = np.repeat(np.arange(m), 3)
+    graph = sp.coo_matrix((np.ones(3 * m), (rows, m + face_edge.ravel())), shape=(m + e, m + e))
+    _, labels = connected_components(graph, directed=False)
+    face_label = labels[:m]
+    _, first = np.unique(face_label, return_index=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    comp = rank[face_label]
+    # watertight: every edge used by exactly two faces (all of them in the same component)
+    uses = np.bincount(face_edge.ravel(), minlength=e)
+    edge_comp = np.empty(e, dtype=np.int64)
+    edge_comp[face_edge.ravel()] = np.repeat(comp, 3)
+    bad = np.bincount(edge_comp[uses != 2], minlength=len(first))
+    return comp, bad == 0
+
+
+def split_components(mesh: HairMesh, p: SplitParams | None = None) -> Components:
+    comp, watertight = face_components(mesh.faces, len(mesh.vertices))
+    order = np.argsort(comp, kind="stable")
+    faces, comp = mesh.faces[order], comp[order]
+    n = len(mesh.vertices)
+    # one vertex copy per (component, vertex)
+    keys = comp[:, None] * n + faces
+    uniq, inverse = np.unique(keys.ravel(), return_inverse=True)
+    origin = uniq % n
+    out = Components(
+        ident=mesh.ident,
+        vertices=mesh.vertices[origin],
+        faces=inverse.reshape(-1, 3),
+        vertex_origin=origin,
+        face_component=comp,
+        component_watertight=watertight,
+        n_merged_vertices=n,
+        stats=mesh.stats,
+    )
+    return with_stats(out, n_components=len(watertight), n_watertight=int(watertight.sum()))
+
+
+def main() -> None:
+    from pipeline.stage import run_stage
+
+    run_stage(STAGE)
+
+
+if __name__ == "__main__":
+    main()

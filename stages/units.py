@@ -1,0 +1,357 @@
+"""Units: find each component's two ends, walk its rings, validate the repeating unit.
+
+All components of a hairstyle are handled together: one vertex graph, one
+multi-source breadth-first search (the sources of every component at once), and
+``bincount`` / ``np.unique`` bookkeeping per component. No loop per vertex or card.
+
+A card is valid iff (DESIGN 3.5):
+- it is watertight (else ``open``);
+- it has an interior (degree 6) vertex (else ``too_short``: one or two rings);
+- it has exactly two end regions, vertices of degree != 6 grouped by adjacency, and
+  each is a flat end ring (k vertices) or an apex plus its ring (k + 1) that the walk
+  reaches first / last (else ``bad_ends``);
+- every ring of the walk has the same k in {3, 4} vertices (else ``irregular_ring``);
+- consecutive rings are joined by exactly 2k triangles, an apex by k, a flat end is
+  closed by k - 2 and no other faces exist (else ``bad_band``);
+- it has at least ``min_rings`` rings (else ``too_short``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from pipeline.params import UnitsParams
+from pipeline.records import Cards, Components, with_stats
+from schemas import CARD_CAUSES, CardCause
+from stages.split import face_edges
+
+STAGE = "units"
+#: degree of a vertex inside a tube of repeating units
+INTERIOR_DEGREE = 6
+#: cause codes: 0 = valid, i + 1 = CARD_CAUSES[i]
+CAUSE_CODE = {c: i + 1 for i, c in enumerate(CARD_CAUSES)}
+
+
+def _first_rank(labels: np.ndarray) -> np.ndarray:
+    """Relabel so labels are numbered by their first occurrence."""
+    _, first = np.unique(labels, return_index=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    return rank[labels]
+
+
+def ring_measures(ring_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre and the two axes of rings of k = 4 or k = 3 vertices (any vertex order).
+
+    k = 4: centroid and the two diagonals, the pairing of opposite vertices being the
+    one with the largest summed length (in a convex quad the diagonals are longer
+    than either pair of opposite sides). k = 3: centroid, the base (the edge opposite
+    the apex, the apex being the vertex whose two edges are most nearly equal) and the
+    base-midpoint-to-apex vector.
+
+    Parameters
+    ----------
+    ring_pos : (r, k, 3) float64
+
+    Returns
+    -------
+    centre, axis_a, axis_b : (r, 3) float64 each
+    """
+    r, k, _ = ring_pos.shape
+    centre = ring_pos.mean(axis=1)
+    if r == 0:
+        z = np.zeros((0, 3))
+        return centre, z, z
+    if k == 4:
+        pairings = np.array([[[0, 1], [2, 3]], [[0, 2], [1, 3]], [[0, 3], [1, 2]]])  # (3, 2, 2)
+        a = ring_pos[:, pairings[..., 0]]  # (r, 3, 2, 3)
+        b = ring_pos[:, pairings[..., 1]]
+        vec = b - a
+        total = np.linalg.norm(vec, axis=-1).sum(-1)  # (r, 3)
+        best = np.argmax(total, axis=1)
+        diag = vec[np.arange(r), best]  # (r, 2, 3)
+        return centre, diag[:, 0], diag[:, 1]
+    if k == 3:
+        edge = np.stack(  # edge i is opposite vertex i
+            [
+                ring_pos[:, 2] - ring_pos[:, 1],
+                ring_pos[:, 0] - ring_pos[:, 2],
+                ring_pos[:, 1] - ring_pos[:, 0],
+            ],
+            axis=1,
+        )
+        length = np.linalg.norm(edge, axis=-1)  # (r, 3)
+        # apex i: its two edges are the ones not opposite it
+        legs = np.stack(
+            [
+                np.abs(length[:, 1] - length[:, 2]),
+                np.abs(length[:, 0] - length[:, 2]),
+                np.abs(length[:, 0] - length[:, 1]),
+            ],
+            axis=1,
+        )
+        apex = np.argmin(legs, axis=1)
+        rows = np.arange(r)
+        base = edge[rows, apex]
+        b0 = ring_pos[rows, (apex + 1) % 3]
+        b1 = ring_pos[rows, (apex + 2) % 3]
+        height = ring_pos[rows, apex] - (b0 + b1) / 2.0
+        return centre, base, height
+    raise ValueError(f"rings of {k} vertices have no unit measure")
+
+
+def analyze_cards(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    face_component: np.ndarray,
+    watertight: np.ndarray,
+    *,
+    min_rings: int = 3,
+) -> dict:
+    """Validate every component and measure the rings of the valid ones.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+        Vertices with one copy per component (the split stage's output).
+    faces : (m, 3) int64
+    face_component : (m,) int64
+    watertight : (c,) bool
+    min_rings : int
+
+    Returns
+    -------
+    dict with
+        ``cause`` : (c,) int64, 0 valid, else 1 + index into ``CARD_CAUSES``;
+        ``card_length`` : (v,) int64, points of each valid card (component order);
+        ``card_k`` : (v,) int64;
+        ``points``, ``axis_a``, ``axis_b`` : (p, 3) float64, one row per ring or apex,
+        from the first end region found to the other.
+    """
+    n, c = len(vertices), len(watertight)
+    cause = np.zeros(c, dtype=np.int64)
+    cause[~watertight] = CAUSE_CODE[CardCause.OPEN]
+    if n == 0 or c == 0:
+        return _empty_result(cause)
+    edges, _ = face_edges(faces)
+    vcomp = np.zeros(n, dtype=np.int64)
+    vcomp[faces.ravel()] = np.repeat(face_component, 3)
+    degree = np.bincount(edges.ravel(), minlength=n)
+    adj = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+    adj = adj + adj.T
+
+    # end regions: components of the subgraph of vertices whose degree is not 6
+    is_end = degree != INTERIOR_DEGREE
+    end_edges = edges[is_end[edges[:, 0]] & is_end[edges[:, 1]]]
+    end_graph = sp.coo_matrix(
+        (np.ones(len(end_edges)), (end_edges[:, 0], end_edges[:, 1])), shape=(n, n)
+    )
+    _, region = connected_components(end_graph, directed=False)
+    region = np.where(is_end, region, -1)
+    ends = np.nonzero(is_end)[0]
+    reg_ids, reg_first = np.unique(region[ends], return_index=True)
+    reg_comp = vcomp[ends[reg_first]]  # component of each region
+    reg_size = np.bincount(np.searchsorted(reg_ids, region[ends]), minlength=len(reg_ids))
+    n_regions = np.bincount(reg_comp, minlength=c)
+    todo = cause == 0
+    # a tube of one or two rings has no interior (degree 6) vertex at all
+    n_interior = np.bincount(vcomp[~is_end], minlength=c)
+    cause[todo & (n_interior == 0)] = CAUSE_CODE[CardCause.TOO_SHORT]
+    todo = cause == 0
+    cause[todo & (n_regions != 2)] = CAUSE_CODE[CardCause.BAD_ENDS]
+    cand = cause == 0
+    if not cand.any():
+        return _empty_result(cause)
+
+    # region A: the component's first region (by first vertex), region B the other
+    reg_order = np.lexsort((ends[reg_first], reg_comp))
+    reg_rank = np.zeros(len(reg_ids), dtype=np.int64)  # 0 for A, 1 for B
+    sorted_comp = reg_comp[reg_order]
+    is_second = np.r_[False, sorted_comp[1:] == sorted_comp[:-1]]
+    reg_rank[reg_order] = is_second
+    vreg = np.full(n, -1, dtype=np.int64)
+    vreg[ends] = np.searchsorted(reg_ids, region[ends])
+    # apex vertex: adjacent to every other vertex of its region and to nothing else
+    same_region = (vreg[edges[:, 0]] >= 0) & (vreg[edges[:, 0]] == vreg[edges[:, 1]])
+    in_deg = np.bincount(edges[same_region].ravel(), minlength=n)
+    is_apex = (
+        is_end & (in_deg == degree) & (degree == reg_size[np.maximum(vreg, 0)] - 1) & (degree >= 2)
+    )
+    reg_apex = np.zeros(len(reg_ids), dtype=bool)
+    reg_apex[vreg[is_apex]] = True
+
+    vcand = cand[vcomp]
+    region_a = (vreg >= 0) & (reg_rank[np.maximum(vreg, 0)] == 0) & vcand
+    a_apex_comp = np.zeros(c, dtype=bool)
+    a_apex_comp[reg_comp[(reg_rank == 0) & reg_apex]] = True
+    b_apex_comp = np.zeros(c, dtype=bool)
+    b_apex_comp[reg_comp[(reg_rank == 1) & reg_apex]] = True
+    # sources: the apex of an apex end, else the whole end ring
+    source = region_a & np.where(a_apex_comp[vcomp], is_apex, True)
+    dist = dijkstra(adj, indices=np.nonzero(source)[0], unweighted=True, min_only=True)
+    layer = np.where(np.isfinite(dist), dist, -1).astype(np.int64)
+
+    # ring bookkeeping per (component, layer)
+    n_layers_c = np.zeros(c, dtype=np.int64)
+    np.maximum.at(n_layers_c, vcomp[vcand], layer[vcand] + 1)
+    width = int(n_layers_c.max()) + 1
+    key = vcomp * width + layer
+    size = np.bincount(key[vcand], minlength=c * width).reshape(c, width)
+    first_ring = a_apex_comp.astype(np.int64)
+    last_layer = n_layers_c - 1
+    last_ring = last_layer - b_apex_comp.astype(np.int64)
+    k = size[np.arange(c), np.minimum(first_ring, width - 1)]
+
+    # both end regions sit exactly at the ends of the walk
+    in_a = np.bincount(vcomp[region_a], minlength=c)
+    a_ok = np.bincount(vcomp[region_a & (layer <= first_ring[vcomp])], minlength=c) == in_a
+    a_ok &= (
+        size[np.arange(c), 0]
+        + np.where(a_apex_comp, size[np.arange(c), np.minimum(1, width - 1)], 0)
+        == in_a
+    )
+    region_b = (vreg >= 0) & (reg_rank[np.maximum(vreg, 0)] == 1) & vcand
+    in_b = np.bincount(vcomp[region_b], minlength=c)
+    b_ok = np.bincount(vcomp[region_b & (layer >= last_ring[vcomp])], minlength=c) == in_b
+    tail = size[np.arange(c), np.clip(last_ring, 0, width - 1)] + np.where(
+        b_apex_comp, size[np.arange(c), np.clip(last_layer, 0, width - 1)], 0
+    )
+    b_ok &= tail == in_b
+    b_ok &= np.where(b_apex_comp, size[np.arange(c), np.clip(last_layer, 0, width - 1)] == 1, True)
+    b_ok &= last_ring > first_ring
+    cause[cand & ~(a_ok & b_ok)] = CAUSE_CODE[CardCause.BAD_ENDS]
+
+    # every ring between the ends has k vertices, k in {3, 4}
+    lidx = np.arange(width)[None, :]
+    in_rings = (lidx >= first_ring[:, None]) & (lidx <= last_ring[:, None])
+    ring_ok = np.where(in_rings, size == k[:, None], True).all(axis=1) & np.isin(k, (3, 4))
+    todo = cause == 0
+    cause[todo & ~ring_ok] = CAUSE_CODE[CardCause.IRREGULAR_RING]
+
+    # bands: faces by the layers they span
+    todo = cause == 0
+    fl = layer[faces]
+    lo, spread = fl.min(1), fl.max(1) - fl.min(1)
+    fcomp = face_component
+    ftodo = todo[fcomp]
+    band_count = np.bincount(
+        (fcomp * width + lo)[ftodo & (spread == 1)], minlength=c * width
+    ).reshape(c, width)
+    flat_count = np.bincount(
+        (fcomp * width + lo)[ftodo & (spread == 0)], minlength=c * width
+    ).reshape(c, width)
+    wide = np.bincount(fcomp[ftodo & (spread > 1)], minlength=c)
+    kk = k[:, None]
+    expect_band = np.where((lidx >= first_ring[:, None]) & (lidx < last_ring[:, None]), 2 * kk, 0)
+    expect_band = np.where(a_apex_comp[:, None] & (lidx == 0), kk, expect_band)
+    expect_band = np.where(b_apex_comp[:, None] & (lidx == last_ring[:, None]), kk, expect_band)
+    expect_flat = np.zeros_like(expect_band)
+    expect_flat = np.where(~a_apex_comp[:, None] & (lidx == 0), kk - 2, expect_flat)
+    expect_flat = np.where(
+        ~b_apex_comp[:, None] & (lidx == last_layer[:, None]), kk - 2, expect_flat
+    )
+    band_ok = (band_count == expect_band).all(1) & (flat_count == expect_flat).all(1) & (wide == 0)
+    cause[todo & ~band_ok] = CAUSE_CODE[CardCause.BAD_BAND]
+
+    todo = cause == 0
+    n_rings = last_ring - first_ring + 1
+    cause[todo & (n_rings < min_rings)] = CAUSE_CODE[CardCause.TOO_SHORT]
+
+    valid = cause == 0
+    return _measure(vertices, vcomp, layer, valid, k, is_apex, cause)
+
+
+def _empty_result(cause: np.ndarray) -> dict:
+    z = np.zeros((0, 3))
+    return {
+        "cause": cause,
+        "card_length": np.zeros(0, np.int64),
+        "card_k": np.zeros(0, np.int64),
+        "points": z,
+        "axis_a": z,
+        "axis_b": z,
+    }
+
+
+def _measure(vertices, vcomp, layer, valid, k, is_apex, cause) -> dict:
+    """Ring centres and axes of the valid components, ordered by (component, layer)."""
+    vsel = valid[vcomp] & (layer >= 0)
+    apex_v = np.nonzero(vsel & is_apex)[0]
+    ring_v = np.nonzero(vsel & ~is_apex)[0]
+    pts, ax_a, ax_b, comp_of, layer_of = [], [], [], [], []
+    for kk in (3, 4):
+        sel = ring_v[k[vcomp[ring_v]] == kk]
+        order = np.lexsort((sel, layer[sel], vcomp[sel]))
+        rings = sel[order].reshape(-1, kk)  # (r, k) vertex ids, one ring per row
+        centre, a, b = ring_measures(vertices[rings])
+        pts.append(centre)
+        ax_a.append(a)
+        ax_b.append(b)
+        comp_of.append(vcomp[rings[:, 0]])
+        layer_of.append(layer[rings[:, 0]])
+    pts.append(vertices[apex_v])
+    ax_a.append(np.zeros((len(apex_v), 3)))
+    ax_b.append(np.zeros((len(apex_v), 3)))
+    comp_of.append(vcomp[apex_v])
+    layer_of.append(layer[apex_v])
+    comp_all = np.concatenate(comp_of)
+    order = np.lexsort((np.concatenate(layer_of), comp_all))
+    valid_ids = np.nonzero(valid)[0]
+    lengths = np.bincount(comp_all, minlength=len(valid))[valid_ids]
+    return {
+        "cause": cause,
+        "card_length": lengths.astype(np.int64),
+        "card_k": k[valid_ids].astype(np.int64),
+        "points": np.concatenate(pts)[order],
+        "axis_a": np.concatenate(ax_a)[order],
+        "axis_b": np.concatenate(ax_b)[order],
+    }
+
+
+def find_units(comps: Components, p: UnitsParams) -> Cards:
+    res = analyze_cards(
+        comps.vertices,
+        comps.faces,
+        comps.face_component,
+        comps.component_watertight,
+        min_rings=p.min_rings,
+    )
+    cause = res["cause"]
+    valid = cause == 0
+    # recall: merged vertices covered by a valid card
+    vcomp = np.zeros(len(comps.vertices), dtype=np.int64)
+    vcomp[comps.faces.ravel()] = np.repeat(comps.face_component, 3)
+    covered = np.zeros(comps.n_merged_vertices, dtype=bool)
+    covered[comps.vertex_origin[valid[vcomp]]] = True
+    recall = float(covered.mean()) if comps.n_merged_vertices else 0.0
+    counts = np.bincount(cause, minlength=len(CARD_CAUSES) + 1)
+    stats = {f"n_cards_{cc.value}": int(counts[i + 1]) for i, cc in enumerate(CARD_CAUSES)}
+    cards = Cards(
+        comps.ident,
+        res["card_length"],
+        res["card_k"],
+        res["points"],
+        res["axis_a"],
+        res["axis_b"],
+        standardized=False,
+        stats=comps.stats,
+    )
+    return with_stats(
+        cards,
+        n_cards_valid=int(valid.sum()),
+        n_cards_invalid=int((~valid).sum()),
+        recall=recall,
+        **stats,
+    )
+
+
+def main() -> None:
+    from pipeline.stage import run_stage
+
+    run_stage(STAGE)
+
+
+if __name__ == "__main__":
+    main()
