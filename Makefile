@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml | $(PY)
 install: libusb $(STAMP)
 
 repro: install
-	$(VENV)/bin/dvc repro
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/dvc repro
 
 test: install
 	$(VENV)/bin/ruff check .

@@ -192,7 +192,7 @@ def _design_hairstyle(rng, scale: float, *, n_cards: int, tri_share: float) -> l
                 )
                 length = long_back * rng.uniform(0.7, 1.05)
                 flare, curl = np.deg2rad(rng.uniform(3, 15)), rng.uniform(-0.3, 0.5)
-            n = int(np.clip(round(length / spacing), 20, 90))
+            n = int(np.clip(round(length / spacing), rng.integers(20, 30), 90))
             pts = _curve(
                 rng,
                 head_c,

@@ -1,0 +1,71 @@
+# One section per stage; flat values. Paths of every artifact live here (and in dvc.yaml).
+input:
+  dir: data/corpus          # point at a folder of real .vrm/.glb/.gltf files to skip synthesize
+
+synthesize:
+  out: data/corpus
+  n: 200
+  seed: 1
+  share_vrm0: 0.3
+  share_skinned: 0.5
+  share_minor_defects: 0.08
+  share_low_recall: 0.05
+  share_outlier: 0.03
+  share_too_many_points: 0.02
+  share_truncated: 0.01
+  share_random_bytes: 0.01
+  share_no_hair: 0.01
+  share_nan: 0.01
+  share_duplicate: 0.02
+
+extract:
+  out: data/extract
+  include: hair
+  exclude: hairback
+  max_vertices: 5000000
+  partition_size: 32
+
+merge:
+  out: data/merge
+  tolerance: 1.0e-06
+  min_face_area: 1.0e-14
+
+split:
+  out: data/split
+
+units:
+  out: data/units
+  min_rings: 3
+
+gates:
+  out: data/gates
+  min_recall: 0.98
+  max_width_thickness: 0.1
+  max_points: 6000
+
+standardize:
+  out: data/standardize
+
+parameterize:
+  out: data/parameterize
+  anchor_percentile: 95.0
+
+shards:
+  out: data/shards
+  hairstyles_per_shard: 1024
+  row_group_size: 64
+  test_size: 10
+  val_size: 10
+  hash_quantum: 1.0e-04
+
+pointclouds:
+  out: data/pointclouds
+  n_points: 10000
+  seed: 0
+
+stats:
+  out: plots/stats
+
+execution:
+  scheduler: null
+  workers: 0

@@ -1,0 +1,158 @@
+"""The `animehair` command line."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+from pathlib import Path
+
+from pipeline.params import DEFAULT_PARAMS, Params, load_params
+
+
+def _params(args) -> Params:
+    params = load_params(args.params)
+    execution = params.execution
+    if getattr(args, "workers", None) is not None:
+        execution = dataclasses.replace(execution, workers=args.workers)
+    if getattr(args, "scheduler", None):
+        execution = dataclasses.replace(execution, scheduler=args.scheduler)
+    return dataclasses.replace(params, execution=execution)
+
+
+def cmd_synth(args) -> int:
+    from stages.synthesize import render_preview, synthesize
+
+    params = _params(args)
+    sp = dataclasses.replace(params.synthesize, n=args.n, seed=args.seed)
+    truths = synthesize(args.out, sp, params.gates)
+    if args.preview:
+        names = [t["file"] for t in truths if t["status"] == "accepted"][:3]
+        render_preview(args.out, names, args.preview)
+    kinds: dict[str, int] = {}
+    for t in truths:
+        kinds[t["kind"]] = kinds.get(t["kind"], 0) + 1
+    print(f"wrote {len(truths)} characters to {args.out}: {kinds}")  # noqa: T201
+    return 0
+
+
+def cmd_extract(args) -> int:
+    from pipeline.io import read_report, stage_parts
+    from pipeline.stage import run_extract
+
+    params = _params(args)
+    params = dataclasses.replace(
+        params, input=dataclasses.replace(params.input, dir=args.input_dir)
+    )
+    out = run_extract(params, args.out)
+    rows = read_report(out)
+    n_ok = sum(pq_rows(p) for p in stage_parts(out))
+    print(f"{n_ok} hair meshes, {len(rows)} rejected -> {out}")  # noqa: T201
+    return 0
+
+
+def pq_rows(path) -> int:
+    import pyarrow.parquet as pq
+
+    return pq.ParquetFile(path).metadata.num_rows
+
+
+def cmd_build(args) -> int:
+    from pipeline.build import build
+
+    metrics = build(args.input_dir, args.out, _params(args), pointclouds=not args.no_pointclouds)
+    print(json.dumps(metrics, indent=2))  # noqa: T201
+    return 0
+
+
+def cmd_mesh(args) -> int:
+    from pipeline.export import export_mesh, find_hairstyle, hairstyle_mesh
+
+    h = find_hairstyle(args.shards, args.id)
+    mesh = hairstyle_mesh(h, triangles=args.triangles)
+    export_mesh(mesh, args.out, colors=not args.no_colors)
+    print(f"{args.id}: {len(h.card_length)} cards, {len(mesh.faces)} triangles -> {args.out}")  # noqa: T201
+    return 0
+
+
+def cmd_stats(args) -> int:
+    from stages.stats import compute_stats, format_table
+
+    shards = Path(args.shards)
+    report = args.report or next(
+        (p for p in (shards / "report.parquet", shards.parent / "report.parquet") if p.exists()),
+        None,
+    )
+    summary = compute_stats(shards, report=report, plot_dir=args.plots)
+    print(format_table(summary))  # noqa: T201
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="animehair", description=__doc__)
+    ap.add_argument(
+        "--params", default=str(DEFAULT_PARAMS), help="params.yaml to read (default: ./params.yaml)"
+    )
+    ap.add_argument("-v", "--verbose", action="store_true")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def parallel(p):
+        p.add_argument(
+            "--workers", type=int, help="Dask worker processes (0: one per core, -1: in-process)"
+        )
+        p.add_argument("--scheduler", help="address of an existing Dask scheduler")
+
+    p = sub.add_parser("synth", help="generate the embedded VRoid-style corpus")
+    p.add_argument("--out", required=True)
+    p.add_argument("--n", type=int, default=20)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--preview", help="also render a PNG of three accepted characters")
+    p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("extract", help="hair meshes of a folder of .vrm/.glb/.gltf characters")
+    p.add_argument("input_dir")
+    p.add_argument("--out", required=True)
+    parallel(p)
+    p.set_defaults(func=cmd_extract)
+
+    p = sub.add_parser("build", help="the whole data path: characters -> shards, report, metrics")
+    p.add_argument("input_dir")
+    p.add_argument("--out", required=True)
+    p.add_argument("--no-pointclouds", action="store_true", help="skip the point-cloud shards")
+    parallel(p)
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("mesh", help="rebuild one hairstyle as GLB / OBJ / PLY")
+    p.add_argument("shards")
+    p.add_argument("--id", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument(
+        "--triangles", action="store_true", help="triangle cards as their original triangles"
+    )
+    p.add_argument("--no-colors", action="store_true")
+    p.set_defaults(func=cmd_mesh)
+
+    p = sub.add_parser("stats", help="statistics of a shards folder (table + PNG histograms)")
+    p.add_argument("shards")
+    p.add_argument("--plots", help="folder for histograms.png and per-histogram CSVs")
+    p.add_argument("--report", help="report.parquet (default: next to the shards)")
+    p.add_argument("--json", help="also write the summary as JSON")
+    p.set_defaults(func=cmd_stats)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
