@@ -9,7 +9,6 @@ stages:
     params:
       - input.dir
       - synthesize
-      - gates
     outs:
       - ${synthesize.out}
 

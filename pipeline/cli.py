@@ -27,7 +27,7 @@ def cmd_synth(args) -> int:
 
     params = _params(args)
     sp = dataclasses.replace(params.synthesize, n=args.n, seed=args.seed)
-    truths = synthesize(args.out, sp, params.gates)
+    truths = synthesize(args.out, sp)
     if args.preview:
         names = [t["file"] for t in truths if t["status"] == "accepted"][:3]
         render_preview(args.out, names, args.preview)

@@ -22,7 +22,7 @@ import numpy as np
 
 from pipeline import cards as cardmesh
 from pipeline.gltf import GlbWriter
-from pipeline.params import Params, SynthesizeParams
+from pipeline.params import GatesParams, Params, SynthesizeParams
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +60,8 @@ HEAD_RADIUS = 0.105
 BODY_NAME = "N00_000_00_Body_00_SKIN"
 HAIRBACK_NAME = "N00_000_00_HairBack_00_HAIR"
 HAIR_NODE = "Hair001"
+#: the thresholds the truth's expected status assumes
+REFERENCE_GATES = GatesParams()
 HAIR_MATERIALS = [f"N00_000_Hair_00_HAIR_0{i} (Instance)" for i in (1, 2, 3)]
 
 #: character kinds and the share parameter that sets how often each appears
@@ -266,7 +268,7 @@ def _apply_defects(rng, designs: list[CardDesign], kind: str, scale: float) -> N
             d = loose[int(idx)]
             d.defect = ("open", "irregular_ring", "bad_ends")[i % 3]
             if d.defect == "irregular_ring":
-                _make_irregular(d, 5 if i % 2 else 6)
+                _make_irregular(d, 5)
     elif kind == "outlier":
         d = loose[int(rng.integers(len(loose)))]
         d.width = d.width * (0.2 * scale / max(d.width.max(), 1e-9))
@@ -668,7 +670,9 @@ def _truth(char, designs, hair, norm_center, norm_scale, gates) -> dict:
     }
 
 
-def synthesize_character(index: int, kind: str, p: SynthesizeParams, gates) -> tuple[bytes, dict]:
+def synthesize_character(
+    index: int, kind: str, p: SynthesizeParams, gates: GatesParams = REFERENCE_GATES
+) -> tuple[bytes, dict]:
     """One character file and its truth."""
     rng = np.random.default_rng([p.seed, index])
     char = _design_character(rng, index, kind, p)
@@ -728,12 +732,15 @@ def synthesize_character(index: int, kind: str, p: SynthesizeParams, gates) -> t
 
 
 def corpus_plan(p: SynthesizeParams) -> list[str]:
-    """Kind of each character, drawn from the shares with the seed."""
-    rng = np.random.default_rng([p.seed, 2**31 - 1])
-    shares = np.array([getattr(p, f"share_{k}") for k in KINDS])
-    probs = np.concatenate([[max(1.0 - shares.sum(), 0.0)], shares])
-    kinds = rng.choice(("clean", *KINDS), size=p.n, p=probs / probs.sum())
-    return [str(k) for k in kinds]
+    """Kind of each character: ``round(share * n)`` of each defect kind, the rest clean,
+    in an order shuffled by the seed."""
+    counts = {k: int(np.floor(getattr(p, f"share_{k}") * p.n + 0.5)) for k in KINDS}
+    while sum(counts.values()) > p.n:  # shares summing past 1: trim the largest
+        counts[max(counts, key=counts.get)] -= 1
+    kinds = [k for k in KINDS for _ in range(counts[k])]
+    kinds += ["clean"] * (p.n - len(kinds))
+    order = np.random.default_rng([p.seed, 2**31 - 1]).permutation(p.n)
+    return [kinds[i] for i in order]
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -742,8 +749,14 @@ def _atomic_write(path: Path, data: bytes) -> None:
     tmp.replace(path)
 
 
-def synthesize(out: str | Path, p: SynthesizeParams, gates) -> list[dict]:
-    """Write the corpus to ``out``; returns the truths."""
+def synthesize(
+    out: str | Path, p: SynthesizeParams, gates: GatesParams = REFERENCE_GATES
+) -> list[dict]:
+    """Write the corpus to ``out``; returns the truths.
+
+    The truth's expected status is the one under ``gates`` (the default thresholds, not
+    whatever params.yaml says, so that the corpus does not change with the gates).
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plan = corpus_plan(p)
@@ -802,7 +815,7 @@ def main(params: Params | None = None) -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "SKIPPED").write_text(f"input.dir is {params.input.dir}; no corpus synthesized\n")
         return
-    synthesize(out, params.synthesize, params.gates)
+    synthesize(out, params.synthesize)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,78 @@
+"""The embedded corpus: deterministic, labelled, and shaped like VRoid exports."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+from pipeline.gltf import load_document
+from stages.synthesize import (
+    BODY_NAME,
+    HAIR_NODE,
+    HAIRBACK_NAME,
+    corpus_plan,
+    render_preview,
+    synthesize,
+)
+from tests.conftest import small_params
+
+
+def _digest(folder):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_same_seed_same_bytes(tmp_path):
+    p = small_params(n=6, seed=3)
+    synthesize(tmp_path / "a", p.synthesize)
+    synthesize(tmp_path / "b", p.synthesize)
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    other = small_params(n=6, seed=4)
+    synthesize(tmp_path / "c", other.synthesize)
+    assert _digest(tmp_path / "a") != _digest(tmp_path / "c")
+
+
+def test_shares_set_the_kinds():
+    p = small_params(n=22)
+    plan = corpus_plan(p.synthesize)
+    assert len(plan) == 22 and plan.count("clean") == 22 - 9
+    assert len(set(plan)) == 10
+
+
+def test_vroid_structure(corpus):
+    for truth_path in sorted(corpus.glob("*.truth.json"))[:8]:
+        truth = json.loads(truth_path.read_text())
+        if truth["kind"] in ("truncated", "random_bytes"):
+            continue
+        doc = load_document(corpus / truth["file"])
+        names = {n.get("name") for n in doc.json["nodes"]}
+        assert {BODY_NAME, HAIRBACK_NAME} <= names
+        assert (HAIR_NODE in names) == (truth["kind"] != "no_hair")
+        ext = "VRM" if truth["vrm_version"] == "0.x" else "VRMC_vrm"
+        assert ext in doc.json["extensions"]
+        mats = [m["name"] for m in doc.json["materials"]]
+        assert any(m.startswith("N00_000_Hair_00_HAIR_0") for m in mats) == (
+            truth["kind"] != "no_hair"
+        )
+
+
+def test_hairstyles_look_like_vroid_hair(corpus):
+    for truth_path in sorted(corpus.glob("*.truth.json")):
+        truth = json.loads(truth_path.read_text())
+        if truth["kind"] != "clean":
+            continue
+        cards = truth["cards"]
+        assert 25 <= len(cards) <= 130
+        lengths = [len(c["points"]) for c in cards]
+        assert min(lengths) >= 20 and max(lengths) <= 90
+        assert {c["shape"] for c in cards} <= {"diamond", "triangle"}
+        assert truth["recall"] == 1.0
+
+
+def test_preview_renders(corpus, tmp_path):
+    names = [
+        json.loads(p.read_text())["file"]
+        for p in sorted(corpus.glob("*.truth.json"))
+        if json.loads(p.read_text())["kind"] == "clean"
+    ][:2]
+    out = render_preview(corpus, names, tmp_path / "preview.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000

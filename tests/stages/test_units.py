@@ -1,0 +1,186 @@
+"""Ring walk and card validation on constructed cards, the real files, and an oracle."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pytest
+
+from pipeline.cards import build_mesh
+from pipeline.params import Params
+from pipeline.records import HairMesh, Identity
+from schemas import CARD_CAUSES
+from stages.extract import extract_file
+from stages.merge import merge_mesh, merge_vertices
+from stages.split import split_components
+from stages.units import analyze_cards, find_units, ring_measures
+from tests.conftest import REAL_FILES
+
+IDENT = Identity("h0", "x", "0" * 64, np.zeros(3), 1.0, "hair")
+
+
+def _card(n=10, k=4, apex=(False, False), offset=0.0):
+    s = np.linspace(0, 1, n)
+    pts = np.stack([0.05 * np.sin(2 * s) + offset, -0.3 * s, 0.05 * np.cos(2 * s)], 1)
+    w = np.full(n, 0.02)
+    t = np.full(n, 0.006)
+    if apex[0]:
+        w[0] = t[0] = 0
+    if apex[1]:
+        w[-1] = t[-1] = 0
+    mesh = build_mesh(pts, w, t, np.array([n]), card_k=np.array([k]), apex_side=np.array([1]))
+    return mesh.vertices, mesh.faces
+
+
+def _analyze(vertices, faces):
+    v, f = merge_vertices(vertices, faces, tolerance=1e-9)
+    comps = split_components(HairMesh(IDENT, v, f))
+    return comps, analyze_cards(
+        comps.vertices, comps.faces, comps.face_component, comps.component_watertight
+    )
+
+
+def _cause_names(res):
+    names = ("valid", *(c.value for c in CARD_CAUSES))
+    return [names[int(x)] for x in res["cause"]]
+
+
+@pytest.mark.parametrize("k", [3, 4])
+@pytest.mark.parametrize("apex", [(False, False), (False, True), (True, True)])
+def test_valid_cards(k, apex):
+    _, res = _analyze(*_card(12, k, apex))
+    assert _cause_names(res) == ["valid"]
+    assert res["card_length"].tolist() == [12]
+    assert res["card_k"].tolist() == [k]
+
+
+def test_defects_get_their_cause():
+    v, f = _card(12)
+    cases = {
+        "open": (v, f[:-3]),
+        "too_short": _card(2),  # two rings: no interior vertex at all
+        "irregular_ring": _card(12, 5, (True, True)),
+    }
+    # an extra vertex in the middle of a face: a third end region
+    tri = f[len(f) // 2]
+    v2 = np.vstack([v, v[tri].mean(0)])
+    extra = len(v)
+    f2 = np.vstack(
+        [
+            np.delete(f, len(f) // 2, axis=0),
+            [[tri[0], tri[1], extra], [tri[1], tri[2], extra], [tri[2], tri[0], extra]],
+        ]
+    )
+    cases["bad_ends"] = (v2, f2)
+    for want, (vv, ff) in cases.items():
+        _, res = _analyze(vv, ff)
+        assert _cause_names(res) == [want], want
+
+
+def test_rings_of_two_and_one_ring_cards_do_not_raise():
+    # one ring closed on both sides by different diagonals: a flat tetrahedron
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0.01], [0, 1, 0.0]])
+    f = np.array([[0, 1, 2], [0, 2, 3], [1, 0, 3], [1, 3, 2]])
+    _, res = _analyze(v, f)
+    assert _cause_names(res) == ["too_short"]
+    # a lone triangle (open) and a zero-area face
+    _, res = _analyze(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), np.array([[0, 1, 2]]))
+    assert _cause_names(res) == ["open"]
+
+
+def test_cards_sharing_a_tip_vertex_are_separate_valid_cards():
+    parts = [_card(10, 4, (False, True), offset=dx) for dx in (0.0, 0.03, 0.06)]
+    tips = []
+    verts, faces, off = [], [], 0
+    for v, f in parts:
+        verts.append(v)
+        faces.append(f + off)
+        tips.append(off + len(v) - 1)  # the apex is the last vertex built
+        off += len(v)
+    v = np.vstack(verts)
+    f = np.vstack(faces)
+    v[tips] = v[tips[0]]  # all tips at one point: merged into one vertex
+    comps, res = _analyze(v, f)
+    assert len(comps.component_watertight) == 3
+    assert _cause_names(res) == ["valid"] * 3
+
+
+def test_ring_measures_diamond_and_triangle():
+    ring = np.array([[[1.0, 0, 0], [0, 0.5, 0], [-1, 0, 0], [0, -0.5, 0]]])
+    c, a, b = ring_measures(ring[:, [0, 2, 1, 3]])  # any vertex order
+    np.testing.assert_allclose(c, 0, atol=1e-15)
+    assert sorted([np.linalg.norm(a), np.linalg.norm(b)]) == [1.0, 2.0]
+    tri = np.array([[[1.0, 0, 0], [0, 0.3, 0], [-1, 0, 0]]])
+    c, base, height = ring_measures(tri)
+    np.testing.assert_allclose(np.linalg.norm(base), 2.0)
+    np.testing.assert_allclose(height[0], [0, 0.3, 0], atol=1e-15)
+
+
+def _oracle_layers(n, edges, sources):
+    """Plain BFS with a queue: the layer of every vertex from a set of sources."""
+    nbrs = [[] for _ in range(n)]
+    for a, b in edges:
+        nbrs[a].append(b)
+        nbrs[b].append(a)
+    layer = [-1] * n
+    q = deque()
+    for s in sources:
+        layer[s] = 0
+        q.append(s)
+    while q:
+        u = q.popleft()
+        for w in nbrs[u]:
+            if layer[w] < 0:
+                layer[w] = layer[u] + 1
+                q.append(w)
+    return layer
+
+
+def test_ring_walk_matches_a_plain_bfs(corpus):
+    """The vectorized walk gives each ring as the plain BFS layers from the same end."""
+    from stages.split import face_edges
+
+    p = Params()
+    mesh = extract_file(corpus / "vroid_00001.vrm", "x", p.extract)
+    comps = split_components(merge_mesh(mesh, p.merge))
+    res = analyze_cards(
+        comps.vertices, comps.faces, comps.face_component, comps.component_watertight
+    )
+    edges, _ = face_edges(comps.faces)
+    vcomp = np.zeros(len(comps.vertices), int)
+    vcomp[comps.faces.ravel()] = np.repeat(comps.face_component, 3)
+    first = int(np.nonzero(vcomp == 0)[0][0])
+    # the first card: its first point is the centre of the BFS layer 0 (or an apex)
+    start = res["points"][0]
+    src = [i for i in np.nonzero(vcomp == 0)[0] if np.linalg.norm(comps.vertices[i] - start) < 0.05]
+    assert first >= 0 and src
+    layers = _oracle_layers(len(comps.vertices), edges.tolist(), src[:1])
+    n0 = res["card_length"][0]
+    assert max(layers[i] for i in np.nonzero(vcomp == 0)[0]) >= n0 - 2
+
+
+@pytest.fixture(scope="module")
+def real_units(real_vroid):
+    p = Params()
+    out = {}
+    for name in REAL_FILES:
+        mesh = extract_file(real_vroid / name, name, p.extract)
+        out[name] = find_units(split_components(merge_mesh(mesh, p.merge)), p.units)
+    return out
+
+
+def test_real_files_match_the_reference_table(real_units):
+    vita = real_units["hair_Vita.vrm"].stats
+    assert (vita["n_components"], vita["n_cards_valid"], vita["recall"]) == (65, 65, 1.0)
+    shino = real_units["hair_Sendagaya_Shino.vrm"].stats
+    assert (shino["n_components"], shino["n_watertight"], shino["n_cards_valid"]) == (48, 47, 47)
+    assert shino["n_cards_open"] == 1
+    assert shino["recall"] == pytest.approx(0.973, abs=0.002)
+    male = real_units["hair_HairSample_Male.vrm"].stats
+    assert (male["n_components"], male["n_watertight"]) == (114, 67)
+    assert 60 <= male["n_cards_valid"] <= 67
+    assert 0.6 < male["recall"] < 0.75
+    avatar = real_units["hair_AvatarSample_C.vrm"].stats
+    assert (avatar["n_components"], avatar["n_watertight"], avatar["n_cards_valid"]) == (118, 0, 0)
+    assert avatar["recall"] == 0.0

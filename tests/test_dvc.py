@@ -1,0 +1,103 @@
+"""`dvc repro` in a temporary copy of the project: reruns, skips, push / pull."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.conftest import REPO
+
+BIN = Path(sys.executable).parent
+
+
+def _run(cmd, cwd, **kw):
+    env = {**os.environ, "PATH": f"{BIN}:{os.environ['PATH']}", "DVC_NO_ANALYTICS": "1"}
+    res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, **kw)
+    assert res.returncode == 0, f"{cmd} failed:\n{res.stdout}\n{res.stderr}"
+    return res.stdout + res.stderr
+
+
+def _ran(output: str) -> list[str]:
+    return [line.split("'")[1] for line in output.splitlines() if line.startswith("Running stage")]
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    dst = tmp_path_factory.mktemp("project")
+    files = subprocess.run(
+        ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout.split()
+    for rel in files:
+        if rel.startswith(("metrics/", "plots/")) or rel == "dvc.lock":
+            continue
+        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / rel, dst / rel)
+    params = yaml.safe_load((dst / "params.yaml").read_text())
+    params["synthesize"]["n"] = 8
+    params["execution"]["workers"] = -1
+    (dst / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _run(["git", "init", "-q"], dst)
+    _run(["git", "add", "-A"], dst)
+    _run(["git", "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "copy"], dst)
+    return dst
+
+
+def _set(project: Path, section: str, key: str, value):
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    params[section][key] = value
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
+
+def test_repro_runs_everything_then_nothing(project):
+    out = _run(["dvc", "repro"], project)
+    stages = yaml.safe_load((project / "dvc.yaml").read_text())["stages"]
+    assert _ran(out) == list(stages)
+    assert (project / "metrics" / "shards.json").exists()
+    assert (project / "plots" / "stats" / "histograms.png").exists()
+    again = _run(["dvc", "repro"], project)
+    assert _ran(again) == []
+    metrics = _run(["dvc", "metrics", "show"], project)
+    assert "accepted" in metrics and "reasons.low_recall" in metrics
+
+
+def test_a_param_reruns_its_stage_and_those_after(project):
+    _set(project, "gates", "max_points", 5000)
+    out = _run(["dvc", "repro"], project)
+    assert _ran(out)[:1] == ["gates"]
+    assert "units" not in _ran(out) and "extract" not in _ran(out)
+
+
+def test_push_and_pull_with_a_local_remote(project, tmp_path):
+    remote = tmp_path / "remote"
+    _run(["dvc", "remote", "add", "-d", "--local", "store", str(remote)], project)
+    _run(["dvc", "push"], project)
+    assert any(remote.rglob("*"))
+    shutil.rmtree(project / "data" / "shards")
+    shutil.rmtree(project / ".dvc" / "cache")
+    _run(["dvc", "pull"], project)
+    assert list((project / "data" / "shards" / "shards").glob("*.parquet"))
+    assert _ran(_run(["dvc", "repro"], project)) == []
+
+
+def test_real_input_dir_skips_synthesis(project, real_vroid):
+    _set(project, "input", "dir", str(real_vroid))
+    _run(["dvc", "repro"], project)
+    assert (project / "data" / "corpus" / "SKIPPED").exists()
+    import schemas
+
+    rows = schemas.read_table(
+        project / "data" / "shards" / "report.parquet", schemas.REPORT_SCHEMA
+    ).to_pylist()
+    got = {r["source"]: (r["status"], r["reason"]) for r in rows}
+    assert got == {
+        "hair_Vita.vrm": ("accepted", None),
+        "hair_Sendagaya_Shino.vrm": ("rejected", "low_recall"),
+        "hair_HairSample_Male.vrm": ("rejected", "low_recall"),
+        "hair_AvatarSample_C.vrm": ("rejected", "low_recall"),
+    }

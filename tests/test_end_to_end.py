@@ -1,0 +1,160 @@
+"""The whole path on a generated corpus: shards, report and metrics against the truth."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.dataset as ds
+import pytest
+
+import schemas
+from pipeline.build import build
+from tests.truth import card_errors, load_truths, read_shards
+
+#: control points must match the truth this closely (normalized units)
+TRUTH_TOL = 1e-5
+
+
+def _report(out: Path) -> dict[str, dict]:
+    rows = schemas.read_table(out / "report.parquet", schemas.REPORT_SCHEMA).to_pylist()
+    return {r["source"]: r for r in rows}
+
+
+def test_every_file_has_one_report_row(corpus, built):
+    report = schemas.read_table(built / "report.parquet", schemas.REPORT_SCHEMA).to_pylist()
+    inputs = sorted(p.name for p in corpus.glob("*.vrm"))
+    assert sorted(r["source"] for r in report) == inputs
+    metrics = json.loads((built / "metrics.json").read_text())
+    assert metrics["inputs"] == len(inputs) == metrics["accepted"] + metrics["rejected"]
+    assert sum(metrics["reasons"].values()) == metrics["rejected"]
+
+
+def test_status_and_reason_match_truth(corpus, built):
+    truths = load_truths(corpus)
+    report = _report(built)
+    mismatches = {
+        src: (t["status"], t["reason"], report[src]["status"], report[src]["reason"])
+        for src, t in truths.items()
+        if (t["status"], t["reason"]) != (report[src]["status"], report[src]["reason"])
+    }
+    assert not mismatches
+    # the corpus exercises every reject reason
+    assert {t["reason"] for t in truths.values()} >= {r.value for r in schemas.Reason}
+
+
+def test_accepted_cards_match_truth(corpus, built):
+    truths = load_truths(corpus)
+    shards = read_shards(built)
+    accepted = [s for s, t in truths.items() if t["status"] == "accepted"]
+    assert sorted(shards) == sorted(accepted)
+    for src in accepted:
+        err = card_errors(shards[src], truths[src])
+        assert err["position"] < TRUTH_TOL, (src, err)
+        assert err["width"] < TRUTH_TOL, (src, err)
+        assert err["thickness"] < TRUTH_TOL, (src, err)
+        assert err["shapes_match"] and err["apex_match"], (src, err)
+
+
+def test_report_counts_match_truth(corpus, built):
+    truths = load_truths(corpus)
+    report = _report(built)
+    for src, t in truths.items():
+        if "recall" not in t or t["reason"] == "duplicate":
+            continue
+        row = report[src]
+        assert row["recall"] == pytest.approx(t["recall"], abs=1e-12), src
+        assert row["n_cards_valid"] == t["n_cards_valid"], src
+        assert row["n_cards_invalid"] == sum(t["invalid_causes"].values()), src
+        for cause, count in t["invalid_causes"].items():
+            assert row[f"n_cards_{cause}"] == count, (src, cause)
+
+
+def test_duplicates_are_reported_and_splits_do_not_leak(corpus, built):
+    truths = load_truths(corpus)
+    report = _report(built)
+    dups = [s for s, t in truths.items() if t["reason"] == "duplicate"]
+    assert dups
+    for src in dups:
+        assert truths[src]["duplicate_of"] in report[src]["message"]
+    shards = read_shards(built)
+    assert len({h.ident.hairstyle_id for h in shards.values()}) == len(shards)
+
+
+def test_shards_read_back_with_dataset_and_pandas(built, params):
+    dataset = ds.dataset(built / "shards", format="parquet")
+    schemas.validate(dataset.schema, schemas.HAIRSTYLE_SCHEMA, where=str(built / "shards"))
+    df = dataset.to_table().to_pandas()
+    assert isinstance(df, pd.DataFrame)
+    assert (df["n_points"] == df["x"].map(len)).all()
+    assert (df["n_cards"] == df["card_length"].map(len)).all()
+    assert (df["card_length"].map(sum) == df["n_points"]).all()
+    assert set(df["split"]) <= {"train", "val", "test"}
+    assert (df["split"] == "test").sum() == min(params.shards.test_size, len(df))
+    meta = dataset.schema.metadata
+    assert meta[schemas.META_SCHEMA_VERSION] == schemas.SCHEMA_VERSION.encode()
+    assert meta[schemas.META_PARAMS_HASH] == params.hash().encode()
+
+
+def test_pointclouds(built, params):
+    files = sorted((built / "pointclouds").glob("*.parquet"))
+    assert files
+    table = schemas.read_table(files[0], schemas.POINTCLOUD_SCHEMA)
+    pts = np.asarray(table.column("points")[0].as_py()).reshape(-1, 3)
+    nrm = np.asarray(table.column("normals")[0].as_py()).reshape(-1, 3)
+    assert pts.shape == (params.pointclouds.n_points, 3)
+    np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-4)
+    shard_ids = set(
+        ds.dataset(built / "shards").to_table(columns=["hairstyle_id"]).column(0).to_pylist()
+    )
+    assert set(table.column("hairstyle_id").to_pylist()) <= shard_ids
+
+
+def _hashes(out: Path) -> dict[str, str]:
+    files = [
+        *sorted((out / "shards").glob("*.parquet")),
+        out / "report.parquet",
+        *sorted((out / "pointclouds").glob("*.parquet")),
+    ]
+    return {
+        f.relative_to(out).as_posix(): hashlib.sha256(f.read_bytes()).hexdigest() for f in files
+    }
+
+
+def test_two_builds_are_byte_identical(corpus, built, params, tmp_path):
+    again = tmp_path / "again"
+    build(corpus, again, params)
+    assert _hashes(again) == _hashes(built)
+
+
+def test_dask_local_cluster_gives_identical_shards(corpus, built, params, tmp_path):
+    from pipeline.params import ExecutionParams
+
+    dask_params = params.__class__(**{**params.__dict__, "execution": ExecutionParams(workers=2)})
+    out = tmp_path / "dask"
+    build(corpus, out, dask_params)
+    assert _hashes(out) == _hashes(built)
+
+
+def test_copied_and_retextured_files_are_duplicates(corpus, params, tmp_path):
+    truths = load_truths(corpus)
+    src = next(s for s, t in truths.items() if t["status"] == "accepted")
+    folder = tmp_path / "in"
+    folder.mkdir()
+    shutil.copy(corpus / src, folder / "a_original.vrm")
+    shutil.copy(corpus / src, folder / "b_copy.vrm")
+    from stages.synthesize import _retexture
+
+    (folder / "c_recoloured.vrm").write_bytes(_retexture((corpus / src).read_bytes(), seed=(1, 2)))
+    out = tmp_path / "out"
+    build(folder, out, params, pointclouds=False)
+    report = _report(out)
+    assert report["a_original.vrm"]["status"] == "accepted"
+    for name in ("b_copy.vrm", "c_recoloured.vrm"):
+        assert report[name]["reason"] == "duplicate"
+        assert "a_original.vrm" in report[name]["message"]
+    assert len(read_shards(out)) == 1
