@@ -16,8 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+from scipy.linalg import solve_banded
 
 #: smoothness weight of the normal solve (paper, supplementary C)
 NORMAL_SMOOTHNESS = 1.0
@@ -121,7 +120,7 @@ def _first_normals(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
 def solve_normals(
     points: np.ndarray, lengths: np.ndarray, *, smoothness: float = NORMAL_SMOOTHNESS
 ) -> np.ndarray:
-    """Smooth normals of all cards in one sparse least-squares solve (DESIGN section 5).
+    """Smooth normals of all cards in one sparse (banded) solve (DESIGN section 5).
 
     Minimizes ``sum n_i^T D_i n_i + lambda sum ||n_i - n_{i+1}||^2`` with
     ``D_i = d_prev d_prev^T + d_next d_next^T``; the block-tridiagonal system has
@@ -185,15 +184,16 @@ def solve_normals(
             rows.append(rr.ravel())
             cols.append(cc.ravel())
             vals.append(np.full(rr.size, -lam))
-        mat = sp.csc_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(3 * q, 3 * q),
-        )
+        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        # the system is banded (3x3 blocks, one block off the diagonal): 5 bands each side
+        band = 5
+        ab = np.zeros((2 * band + 1, 3 * q))
+        ab[band + rows - cols, cols] = vals
         # right-hand side: the fixed first normal couples into the second point
         rhs = np.zeros((q, 3))
         second = np.nonzero(first[:-1] & ~last[:-1])[0] + 1
         rhs[uidx[second]] = lam * normals[second - 1]
-        sol = spla.spsolve(mat, rhs.ravel()).reshape(q, 3)
+        sol = solve_banded((band, band), ab, rhs.ravel(), check_finite=False).reshape(q, 3)
         normals[unknown] = sol
     return _normalize(normals)
 

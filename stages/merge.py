@@ -20,6 +20,36 @@ from schemas import Reason
 STAGE = "merge"
 
 
+#: projection axis of the sort-and-sweep pair search (no grid or mesh plane aligns with it)
+SWEEP_AXIS = np.array([0.5773, 0.6109, 0.5420]) / np.linalg.norm([0.5773, 0.6109, 0.5420])
+#: sweep offsets tried before falling back to a KD-tree (many points at one projection)
+MAX_SWEEP = 64
+
+
+def close_pairs(vertices: np.ndarray, tolerance: float) -> np.ndarray:
+    """All vertex pairs at most ``tolerance`` apart, (k, 2) int64.
+
+    Sort by the projection on one axis and compare each vertex with the next ones in
+    that order while their projections are within the tolerance; points closer than
+    the tolerance are closer in any projection, so no pair is missed. With a tolerance
+    far below the vertex spacing this is a sort and a few vectorized passes.
+    """
+    proj = vertices @ SWEEP_AXIS
+    order = np.argsort(proj, kind="stable")
+    ps, vs = proj[order], vertices[order]
+    found = []
+    for k in range(1, len(vertices)):
+        cand = np.nonzero(ps[k:] - ps[:-k] <= tolerance)[0]
+        if len(cand) == 0:
+            break
+        if k > MAX_SWEEP:
+            return cKDTree(vertices).query_pairs(r=tolerance, output_type="ndarray")
+        d = vs[cand + k] - vs[cand]
+        near = cand[(d * d).sum(axis=1) <= tolerance * tolerance]
+        found.append(np.stack([order[near], order[near + k]], axis=1))
+    return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
+
+
 def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     """Label of each vertex's cluster, labels ordered by each cluster's first vertex.
 
@@ -36,7 +66,7 @@ def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     n = len(vertices)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    pairs = cKDTree(vertices).query_pairs(r=tolerance, output_type="ndarray")
+    pairs = close_pairs(vertices, tolerance)
     graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
     # relabel by first occurrence so the output order follows the input order
@@ -55,11 +85,23 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
     """
     f = np.asarray(faces, dtype=np.int64)
     distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-    tri = vertices[f]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    f = f[distinct & (area > min_area)]
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
-    return f[np.sort(first)]
+    a, b, c = vertices[f[:, 0]], vertices[f[:, 1]], vertices[f[:, 2]]
+    u, v = b - a, c - a
+    # squared doubled area, component by component (row reductions are slow in numpy)
+    cx = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    cy = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    cz = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    area2 = cx * cx + cy * cy + cz * cz
+    f = f[distinct & (area2 > (2.0 * min_area) ** 2) & (area2 > 0)]
+    if len(f) == 0:
+        return f
+    s = np.sort(f, axis=1)
+    order = np.lexsort((s[:, 2], s[:, 1], s[:, 0]))
+    s = s[order]
+    same = (s[1:, 0] == s[:-1, 0]) & (s[1:, 1] == s[:-1, 1]) & (s[1:, 2] == s[:-1, 2])
+    repeat = np.r_[False, same]
+    keep = np.sort(order[~repeat])  # the first face of each vertex set, in input order
+    return f[keep]
 
 
 def merge_vertices(
@@ -74,8 +116,8 @@ def merge_vertices(
     """
     labels = cluster_vertices(vertices, tolerance)
     n_clusters = int(labels.max()) + 1 if len(labels) else 0
-    first = np.full(n_clusters, len(vertices), dtype=np.int64)
-    np.minimum.at(first, labels, np.arange(len(vertices)))
+    # labels are numbered by first occurrence, so the first vertex of each is in order
+    _, first = np.unique(labels, return_index=True)
     merged = vertices[first]
     f = clean_faces(merged, labels[faces], min_area=min_area)
     used = np.zeros(n_clusters, dtype=bool)

@@ -26,9 +26,13 @@ def face_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     face_edge : (m, 3) int64
     """
     f = np.asarray(faces, dtype=np.int64)
-    pairs = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1).reshape(-1, 2)  # (3m, 2)
-    pairs.sort(axis=1)
-    edges, inverse = np.unique(pairs, axis=0, return_inverse=True)
+    pairs = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # (3m, 2): edges 01, 12, 20 of each face
+    lo = np.minimum(pairs[:, 0], pairs[:, 1])  # elementwise: a row reduce is slow
+    hi = np.maximum(pairs[:, 0], pairs[:, 1])
+    base = int(f.max()) + 1 if f.size else 1
+    # one int64 key per undirected edge: 1-D unique is much faster than unique(axis=0)
+    keys, inverse = np.unique(lo * base + hi, return_inverse=True)
+    edges = np.stack([keys // base, keys % base], axis=1)
     return edges, inverse.reshape(-1, 3)
 
 

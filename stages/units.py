@@ -65,14 +65,14 @@ def ring_measures(ring_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
         z = np.zeros((0, 3))
         return centre, z, z
     if k == 4:
-        pairings = np.array([[[0, 1], [2, 3]], [[0, 2], [1, 3]], [[0, 3], [1, 2]]])  # (3, 2, 2)
-        a = ring_pos[:, pairings[..., 0]]  # (r, 3, 2, 3)
-        b = ring_pos[:, pairings[..., 1]]
-        vec = b - a
-        total = np.linalg.norm(vec, axis=-1).sum(-1)  # (r, 3)
+        # the three ways to pair four vertices; the diagonals have the largest summed length
+        pairings = np.array([[0, 1, 2, 3], [0, 2, 1, 3], [0, 3, 1, 2]])  # (3, 4): (a0, b0, a1, b1)
+        vec0 = ring_pos[:, pairings[:, 1]] - ring_pos[:, pairings[:, 0]]  # (r, 3, 3)
+        vec1 = ring_pos[:, pairings[:, 3]] - ring_pos[:, pairings[:, 2]]
+        total = np.sqrt((vec0 * vec0).sum(-1)) + np.sqrt((vec1 * vec1).sum(-1))  # (r, 3)
         best = np.argmax(total, axis=1)
-        diag = vec[np.arange(r), best]  # (r, 2, 3)
-        return centre, diag[:, 0], diag[:, 1]
+        rows = np.arange(r)
+        return centre, vec0[rows, best], vec1[rows, best]
     if k == 3:
         edge = np.stack(  # edge i is opposite vertex i
             [
@@ -139,8 +139,8 @@ def analyze_cards(
     vcomp = np.zeros(n, dtype=np.int64)
     vcomp[faces.ravel()] = np.repeat(face_component, 3)
     degree = np.bincount(edges.ravel(), minlength=n)
-    adj = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
-    adj = adj + adj.T
+    both = np.concatenate([edges, edges[:, ::-1]])
+    adj = sp.csr_matrix((np.ones(len(both)), (both[:, 0], both[:, 1])), shape=(n, n))
 
     # end regions: components of the subgraph of vertices whose degree is not 6
     is_end = degree != INTERIOR_DEGREE
@@ -233,7 +233,8 @@ def analyze_cards(
     # bands: faces by the layers they span
     todo = cause == 0
     fl = layer[faces]
-    lo, spread = fl.min(1), fl.max(1) - fl.min(1)
+    lo = np.minimum(np.minimum(fl[:, 0], fl[:, 1]), fl[:, 2])
+    spread = np.maximum(np.maximum(fl[:, 0], fl[:, 1]), fl[:, 2]) - lo
     fcomp = face_component
     ftodo = todo[fcomp]
     band_count = np.bincount(
