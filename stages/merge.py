@@ -95,8 +95,15 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
     f = f[distinct & (area2 > (2.0 * min_area) ** 2) & (area2 > 0)]
     if len(f) == 0:
         return f
-    s = np.sort(f, axis=1)
-    order = np.lexsort((s[:, 2], s[:, 1], s[:, 0]))
+    # the sorted vertex triple, elementwise (np.sort along rows of 3 is slow)
+    lo = np.minimum(np.minimum(f[:, 0], f[:, 1]), f[:, 2])
+    hi = np.maximum(np.maximum(f[:, 0], f[:, 1]), f[:, 2])
+    s = np.stack([lo, f.sum(axis=1) - lo - hi, hi], axis=1)
+    n = int(hi.max()) + 1
+    if n < 2_000_000:  # n**3 fits in int64: one key per vertex set, a 1-D sort
+        order = np.argsort((s[:, 0] * n + s[:, 1]) * n + s[:, 2], kind="stable")
+    else:
+        order = np.lexsort((s[:, 2], s[:, 1], s[:, 0]))
     s = s[order]
     same = (s[1:, 0] == s[:-1, 0]) & (s[1:, 1] == s[:-1, 1]) & (s[1:, 2] == s[:-1, 2])
     repeat = np.r_[False, same]

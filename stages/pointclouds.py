@@ -17,7 +17,7 @@ import schemas
 from pipeline import records as rec
 from pipeline.cards import build_mesh
 from pipeline.executor import map_tasks
-from pipeline.io import reset_dir, write_table
+from pipeline.io import reset_dir
 from pipeline.params import Params, PointcloudsParams
 
 log = logging.getLogger(__name__)
@@ -57,43 +57,82 @@ def hairstyle_pointcloud(h: rec.Hairstyle, p: PointcloudsParams):
     )
 
 
+#: hairstyles sampled and written together (bounds a worker's memory)
+CLOUD_BATCH = 16
+
+
 @dataclass(frozen=True)
 class CloudTask:
     src: str
+    row_groups: tuple[int, ...]
     out: str
     params: PointcloudsParams
 
 
-def cloud_part(task: CloudTask) -> int:
-    table = schemas.read_table(task.src, schemas.HAIRSTYLE_SCHEMA)
-    rows = rec.hairstyles_from_table(table)
-    ids, splits, pts, nrm = [], [], [], []
-    for h in rows:
-        p, n = hairstyle_pointcloud(h, task.params)
-        ids.append(h.ident.hairstyle_id)
-        splits.append(h.split)
-        pts.append(p)
-        nrm.append(n)
-    out = pa.Table.from_arrays(
+def _cloud_table(rows: list[rec.Hairstyle], p: PointcloudsParams) -> pa.Table:
+    clouds = [hairstyle_pointcloud(h, p) for h in rows]
+    return pa.Table.from_arrays(
         [
-            pa.array(ids, pa.string()),
-            pa.array(splits, pa.string()),
-            rec.list_array(pts, pa.float32()),
-            rec.list_array(nrm, pa.float32()),
+            pa.array([h.ident.hairstyle_id for h in rows], pa.string()),
+            pa.array([h.split for h in rows], pa.string()),
+            rec.list_array([c[0] for c in clouds], pa.float32()),
+            rec.list_array([c[1] for c in clouds], pa.float32()),
         ],
         schema=schemas.POINTCLOUD_SCHEMA,
     )
-    write_table(out, task.out)
-    return len(rows)
+
+
+def cloud_part(task: CloudTask) -> int:
+    """Point clouds of some row groups of one shard, written in small batches."""
+    import pyarrow.parquet as pq
+
+    from pipeline.io import PARQUET_OPTIONS, atomic_path
+
+    src = pq.ParquetFile(task.src)
+    schemas.validate(src.schema_arrow, schemas.HAIRSTYLE_SCHEMA, where=task.src)
+    out = Path(task.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_path(out)
+    n = 0
+    with pq.ParquetWriter(tmp, schemas.POINTCLOUD_SCHEMA, **PARQUET_OPTIONS) as writer:
+        for g in task.row_groups:
+            rows = rec.hairstyles_from_table(src.read_row_group(g).cast(schemas.HAIRSTYLE_SCHEMA))
+            # sampled in batches, written as one row group per shard row group
+            batches = [
+                _cloud_table(rows[i : i + CLOUD_BATCH], task.params)
+                for i in range(0, len(rows), CLOUD_BATCH)
+            ]
+            writer.write_table(
+                pa.concat_tables(batches) if batches else _cloud_table([], task.params)
+            )
+            n += len(rows)
+    tmp.replace(out)
+    return n
+
+
+#: row groups of a shard per point-cloud task
+GROUPS_PER_TASK = 1
 
 
 def build_pointclouds(shard_dir: str | Path, out_dir: str | Path, params: Params) -> int:
+    """One task (and one output file) per row group of every shard, in shard order."""
+    import pyarrow.parquet as pq
+
     shards = sorted(Path(shard_dir).glob("shard-*.parquet"))
     out_dir = reset_dir(out_dir)
-    tasks = [
-        CloudTask(str(s), str(out_dir / s.name.replace("shard-", "cloud-")), params.pointclouds)
-        for s in shards
-    ]
+    tasks = []
+    for si, shard in enumerate(shards):
+        groups = list(range(pq.ParquetFile(shard).num_row_groups))
+        for ci in range(0, len(groups), GROUPS_PER_TASK):
+            out = out_dir / f"cloud-{si:05d}-{ci // GROUPS_PER_TASK:05d}.parquet"
+            tasks.append(
+                CloudTask(
+                    str(shard),
+                    tuple(groups[ci : ci + GROUPS_PER_TASK]),
+                    str(out),
+                    params.pointclouds,
+                )
+            )
     return sum(map_tasks(cloud_part, tasks, execution=params.execution, desc="pointclouds"))
 
 

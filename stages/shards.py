@@ -13,7 +13,6 @@ function of that geometry hash, so copies can never straddle train and test.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import logging
 from collections import Counter
@@ -47,11 +46,31 @@ SPLITS = ("train", "val", "test")
 def geometry_hash(h: Hairstyle, quantum: float) -> str:
     """sha256 of the card lengths and the control points quantized to ``quantum``."""
     values = np.column_stack([h.points, h.width, h.thickness])
+    return _hash_rows(np.asarray(h.card_length, dtype=np.int64), values, quantum)
+
+
+def _hash_rows(card_length: np.ndarray, values: np.ndarray, quantum: float) -> str:
     q = np.round(values / quantum).astype(np.int64)
     digest = hashlib.sha256()
-    digest.update(np.asarray(h.card_length, dtype=np.int64).tobytes())
-    digest.update(q.tobytes())
+    digest.update(card_length.astype(np.int64).tobytes())
+    digest.update(np.ascontiguousarray(q).tobytes())
     return digest.hexdigest()
+
+
+HASH_COLUMNS = ["x", "y", "z", "width", "thickness"]
+
+
+def table_hashes(table: pa.Table, quantum: float) -> list[str]:
+    """:func:`geometry_hash` of every row of a hairstyle table, from its columns."""
+    cols = [table.column(c).combine_chunks() for c in HASH_COLUMNS]
+    offsets = cols[0].offsets.to_numpy()
+    values = np.stack([c.values.to_numpy().astype(np.float64) for c in cols], axis=1)  # (p, 5)
+    lens = table.column("card_length").combine_chunks()
+    loff, lval = lens.offsets.to_numpy(), lens.values.to_numpy()
+    return [
+        _hash_rows(lval[loff[i] : loff[i + 1]], values[offsets[i] : offsets[i + 1]], quantum)
+        for i in range(table.num_rows)
+    ]
 
 
 def assign_splits(hashes: list[str], p: ShardsParams) -> list[str]:
@@ -125,10 +144,10 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
     entries = []  # (source, part, row, hash, hairstyle_id)
     for pi, path in enumerate(parts):
         table = schemas.read_table(path, schemas.PARAMETERIZED_SCHEMA)
-        for ri, h in enumerate(rec.hairstyles_from_table(table)):
-            entries.append(
-                (h.ident.source, pi, ri, geometry_hash(h, p.hash_quantum), h.ident.hairstyle_id)
-            )
+        sources = table.column("source").to_pylist()
+        ids = table.column("hairstyle_id").to_pylist()
+        for ri, ghash in enumerate(table_hashes(table, p.hash_quantum)):
+            entries.append((sources[ri], pi, ri, ghash, ids[ri]))
     entries.sort()
     first_of: dict[str, tuple[str, str]] = {}
     keep: dict[tuple[int, int], int] = {}
@@ -145,7 +164,7 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
             kept_hashes[keep[(pi, ri)]] = ghash
     splits = assign_splits(kept_hashes, p)
 
-    # pass 2: write shards in source order
+    # pass 2: write shards in source order, straight from the Arrow columns
     shard_dir = out_dir / SHARDS_DIR
     shard_dir.mkdir(parents=True, exist_ok=True)
     for old in shard_dir.glob("*.parquet"):
@@ -158,43 +177,49 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
     }
     writer = ShardWriter(shard_dir, p, meta)
     report = read_report(param_dir)
-    order = {(pi, ri): n for n, (_s, pi, ri, _h, _i) in enumerate(entries)}
+    rank = {(pi, ri): n for n, (_s, pi, ri, _h, _i) in enumerate(entries)}
     n_points = 0
+    stat_cols = [n for n in schemas.REPORT_SCHEMA.names if n in schemas.PARAMETERIZED_SCHEMA.names]
     for pi, path in enumerate(parts):
         table = schemas.read_table(path, schemas.PARAMETERIZED_SCHEMA)
-        rows = rec.hairstyles_from_table(table)
-        kept = []
-        for ri, h in enumerate(rows):
+        info = table.select(stat_cols).to_pylist()
+        kept_rows, kept_splits = [], []
+        for ri, row in enumerate(info):
             key = (pi, ri)
+            stats = {k: row.get(k) for k in schemas.STAT_NAMES}
+            ident = rec.Identity(row["hairstyle_id"], row["source"], "", np.zeros(3), 1.0, "")
             if key in duplicates:
                 src, hid = duplicates[key]
                 report.append(
                     report_row(
-                        h.ident,
+                        ident,
                         status=Status.REJECTED,
                         reason=Reason.DUPLICATE,
                         stage=STAGE,
                         message=f"same geometry as {src} ({hid})",
-                        stats=h.stats,
+                        stats=stats,
                     )
                 )
                 continue
-            split = splits[keep[key]]
-            kept.append((order[key], dataclasses.replace(h, split=split)))
+            kept_rows.append(ri)
+            kept_splits.append(splits[keep[key]])
             report.append(
                 report_row(
-                    h.ident,
+                    ident,
                     status=Status.ACCEPTED,
                     reason=None,
                     stage=STAGE,
                     message=None,
-                    stats=h.stats,
+                    stats=stats,
                 )
             )
-            n_points += len(h.points)
-        kept.sort(key=lambda t: t[0])
-        if kept:
-            writer.write(rec.hairstyles_to_table([h for _, h in kept]))
+            n_points += int(row["n_points"])
+        if not kept_rows:
+            continue
+        order = sorted(range(len(kept_rows)), key=lambda i: rank[(pi, kept_rows[i])])
+        rows = table.take(pa.array([kept_rows[i] for i in order], pa.int64()))
+        rows = rows.append_column("split", pa.array([kept_splits[i] for i in order], pa.string()))
+        writer.write(rows.select(schemas.HAIRSTYLE_SCHEMA.names).cast(schemas.HAIRSTYLE_SCHEMA))
     shard_paths = writer.close()
     write_report(report, out_dir)
     metrics = summarize(report, n_shards=len(shard_paths), n_points=n_points, split_counts=counts)

@@ -25,7 +25,6 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from pipeline.params import UnitsParams
 from pipeline.records import Cards, Components, with_stats
 from schemas import CARD_CAUSES, CardCause
-from stages.split import face_edges
 
 STAGE = "units"
 #: degree of a vertex inside a tube of repeating units
@@ -135,12 +134,16 @@ def analyze_cards(
     cause[~watertight] = CAUSE_CODE[CardCause.OPEN]
     if n == 0 or c == 0:
         return _empty_result(cause)
-    edges, _ = face_edges(faces)
+    # Half-edges straight from the faces, no edge de-duplication: on a watertight
+    # component every edge lies in exactly two faces, so a vertex's degree equals its
+    # number of faces and duplicate entries do not change graph connectivity.
+    half = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # (3m, 2)
     vcomp = np.zeros(n, dtype=np.int64)
     vcomp[faces.ravel()] = np.repeat(face_component, 3)
-    degree = np.bincount(edges.ravel(), minlength=n)
-    both = np.concatenate([edges, edges[:, ::-1]])
+    degree = np.bincount(faces.ravel(), minlength=n)
+    both = np.concatenate([half, half[:, ::-1]])
     adj = sp.csr_matrix((np.ones(len(both)), (both[:, 0], both[:, 1])), shape=(n, n))
+    edges = half
 
     # end regions: components of the subgraph of vertices whose degree is not 6
     is_end = degree != INTERIOR_DEGREE
@@ -175,7 +178,7 @@ def analyze_cards(
     vreg[ends] = np.searchsorted(reg_ids, region[ends])
     # apex vertex: adjacent to every other vertex of its region and to nothing else
     same_region = (vreg[edges[:, 0]] >= 0) & (vreg[edges[:, 0]] == vreg[edges[:, 1]])
-    in_deg = np.bincount(edges[same_region].ravel(), minlength=n)
+    in_deg = np.bincount(edges[same_region].ravel(), minlength=n) // 2  # each edge twice
     is_apex = (
         is_end & (in_deg == degree) & (degree == reg_size[np.maximum(vreg, 0)] - 1) & (degree >= 2)
     )

@@ -1,0 +1,54 @@
+"""Shared helpers of the benchmarks: a cached generated corpus, timers, tables."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+from pipeline.params import Params, SynthesizeParams
+from stages.synthesize import synthesize
+
+REPO = Path(__file__).resolve().parents[1]
+REAL_VROID = REPO.parent / "shared" / "real-vroid"
+CACHE = REPO / ".bench"
+
+
+def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
+    """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git)."""
+    tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}"
+    out = CACHE / tag
+    if (out / "DONE").exists():
+        return out
+    p = SynthesizeParams(n=n, seed=seed)
+    if clean:
+        zero = {
+            f.name: 0.0
+            for f in dataclasses.fields(p)
+            if f.name.startswith("share_") and f.name not in ("share_vrm0", "share_skinned")
+        }
+        p = dataclasses.replace(p, **zero)
+    synthesize(out, p)
+    (out / "DONE").write_text("ok\n")
+    return out
+
+
+def parser(doc: str) -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(description=doc)
+
+
+class Timer:
+    def __init__(self):
+        self.total = 0.0
+
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.total += time.perf_counter() - self.t0
+
+
+def in_process(params: Params) -> Params:
+    return dataclasses.replace(params, execution=dataclasses.replace(params.execution, workers=-1))

@@ -1,0 +1,115 @@
+"""Round trip mesh -> control points -> mesh: what the representation loses, and its size.
+
+    python -m benchmarks.roundtrip [--n 30]
+
+For every accepted hairstyle (generated corpus, and the real hair_Vita.vrm):
+- ring-vertex error: each vertex of the original valid cards to the nearest vertex of
+  the rebuilt cards (triangle cards rebuilt as triangles), median and 95th percentile
+  per unit shape, in normalized units (the character spans 1);
+- surface Chamfer distance: 20,000 surface samples of each, the mean of the two
+  directed mean nearest-neighbour distances;
+- compactness: control-point tokens (one per point, plus one MOS per card and EOS)
+  against the mesh's tokens in a MeshGPT-style serialization (9 per triangle: three
+  vertices of three coordinates), and the plain points-per-triangle ratio.
+The baseline in the same run is the original mesh against itself resampled with another
+seed (the Chamfer floor of the sampling).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from benchmarks.common import REAL_VROID, corpus, parser
+from pipeline.export import hairstyle_mesh
+from pipeline.io import input_files
+from pipeline.params import Params
+from pipeline.records import Hairstyle
+from pipeline.stage import apply_chain
+from stages.extract import extract_file
+from stages.merge import merge_mesh
+from stages.split import split_components
+from stages.units import analyze_cards
+
+N_SURFACE = 20_000
+
+
+def valid_card_mesh(mesh, p: Params):
+    """Vertices and faces of the original valid cards (after merge and split)."""
+    comps = split_components(merge_mesh(mesh, p.merge))
+    res = analyze_cards(
+        comps.vertices, comps.faces, comps.face_component, comps.component_watertight
+    )
+    keep = (res["cause"] == 0)[comps.face_component]
+    return comps.vertices, comps.faces[keep]
+
+
+def chamfer(va, fa, vb, fb, seed: int) -> float:
+    a = trimesh.Trimesh(va, fa, process=False)
+    b = trimesh.Trimesh(vb, fb, process=False)
+    pa, _ = trimesh.sample.sample_surface(a, N_SURFACE, seed=seed)
+    pb, _ = trimesh.sample.sample_surface(b, N_SURFACE, seed=seed + 1)
+    return 0.5 * (cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean())
+
+
+def measure(mesh, p: Params, out: dict) -> None:
+    h = apply_chain(mesh, p)
+    if not isinstance(h, Hairstyle):
+        return
+    v0, f0 = valid_card_mesh(mesh, p)
+    rebuilt = hairstyle_mesh(h, triangles=True)
+    used = np.unique(f0)
+    dist, idx = cKDTree(rebuilt.vertices).query(v0[used])
+    shape = np.array(h.card_shape)[rebuilt.vertex_card[idx]]
+    for s in ("diamond", "triangle"):
+        out.setdefault(s, []).append(dist[shape == s])
+    out.setdefault("chamfer", []).append(chamfer(v0, f0, rebuilt.vertices, rebuilt.faces, seed=0))
+    out.setdefault("floor", []).append(chamfer(v0, f0, v0, f0, seed=10))
+    tokens = len(h.points) + len(h.card_length) + 1
+    out.setdefault("compact", []).append(tokens / (9 * len(mesh.faces)))
+    out.setdefault("per_tri", []).append(len(h.points) / len(mesh.faces))
+
+
+def summary(label: str, out: dict) -> None:
+    print(f"\n{label}: {len(out.get('chamfer', []))} hairstyles")
+    for s in ("diamond", "triangle"):
+        d = np.concatenate(out.get(s, [np.zeros(0)]))
+        if len(d):
+            print(
+                f"  ring-vertex error, {s:<8}: median {np.median(d):.2e}  p95 {np.percentile(d, 95):.2e}"
+                f"  max {d.max():.2e}  ({len(d)} vertices)"
+            )
+    ch = np.array(out["chamfer"])
+    fl = np.array(out["floor"])
+    print(
+        f"  surface Chamfer: median {np.median(ch):.2e}  p95 {np.percentile(ch, 95):.2e}"
+        f"  (sampling floor {np.median(fl):.2e}; ratio {np.median(ch / fl):.2f})"
+    )
+    c = np.array(out["compact"])
+    print(
+        f"  tokens / mesh tokens (9 per triangle): median {100 * np.median(c):.2f}%"
+        f"  max {100 * c.max():.2f}%  (paper: < 2%)"
+    )
+    print(f"  control points / triangles: median {100 * np.median(out['per_tri']):.1f}%")
+
+
+def main() -> None:
+    ap = parser(__doc__)
+    ap.add_argument("--n", type=int, default=30)
+    args = ap.parse_args()
+    p = Params()
+    root = corpus(args.n, clean=True)
+    out: dict = {}
+    for f in input_files(root):
+        measure(extract_file(root / f, f, p.extract), p, out)
+    summary("generated", out)
+    if REAL_VROID.exists():
+        real: dict = {}
+        measure(extract_file(REAL_VROID / "hair_Vita.vrm", "hair_Vita.vrm", p.extract), p, real)
+        summary("real hair_Vita.vrm", real)
+    print("\ntarget: median ring-vertex error < 1e-3 on diamond cards")
+
+
+if __name__ == "__main__":
+    main()
