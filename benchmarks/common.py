@@ -17,7 +17,10 @@ CACHE = REPO / ".bench"
 
 def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
     """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git)."""
-    tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}"
+    import hashlib
+
+    version = hashlib.sha256((REPO / "stages" / "synthesize.py").read_bytes()).hexdigest()[:8]
+    tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}-{version}"
     out = CACHE / tag
     if (out / "DONE").exists():
         return out

@@ -94,9 +94,40 @@ def summary(label: str, out: dict) -> None:
     print(f"  control points / triangles: median {100 * np.median(out['per_tri']):.1f}%")
 
 
+def render_vita(p: Params, out: str) -> None:
+    """Vita as exported (valid cards, merged) beside Vita rebuilt from its control points."""
+    from pipeline.render import render_sheet
+    from stages.split import face_components
+
+    mesh = extract_file(REAL_VROID / "hair_Vita.vrm", "hair_Vita.vrm", p.extract)
+    h = apply_chain(mesh, p)
+    v0, f0 = valid_card_mesh(mesh, p)
+    comp, _ = face_components(f0, len(v0))
+    rebuilt = hairstyle_mesh(h)
+    # colour each rebuilt card like the original card it came from (nearest centre)
+    n = int(comp.max()) + 1
+    centre0 = np.array([v0[np.unique(f0[comp == c])].mean(0) for c in range(n)])
+    centre1 = np.array(
+        [rebuilt.vertices[rebuilt.vertex_card == c].mean(0) for c in range(len(h.card_length))]
+    )
+    match = cKDTree(centre0).query(centre1)[1]
+    rows = [
+        ("hair_Vita.vrm as exported", v0, f0, comp),
+        (
+            f"rebuilt from {len(h.points)} control points",
+            rebuilt.vertices,
+            rebuilt.faces,
+            match[rebuilt.face_card],
+        ),
+    ]
+    render_sheet(rows, out, views=("front", "side", "back", "top"))
+    print(f"wrote {out}")
+
+
 def main() -> None:
     ap = parser(__doc__)
     ap.add_argument("--n", type=int, default=30)
+    ap.add_argument("--render", help="also write a before/after PNG of hair_Vita.vrm here")
     args = ap.parse_args()
     p = Params()
     root = corpus(args.n, clean=True)
@@ -108,6 +139,8 @@ def main() -> None:
         real: dict = {}
         measure(extract_file(REAL_VROID / "hair_Vita.vrm", "hair_Vita.vrm", p.extract), p, real)
         summary("real hair_Vita.vrm", real)
+        if args.render:
+            render_vita(p, args.render)
     print("\ntarget: median ring-vertex error < 1e-3 on diamond cards")
 
 

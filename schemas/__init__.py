@@ -246,14 +246,36 @@ def validate(table_schema: pa.Schema, schema: pa.Schema, *, where: str = "table"
         )
 
 
-def read_table(path: str | Path, schema: pa.Schema) -> pa.Table:
-    """Read one Parquet file as ``schema``; unreadable or foreign files raise SchemaError."""
+def open_parquet(path: str | Path, schema: pa.Schema) -> pq.ParquetFile:
+    """Open a Parquet file for streaming as ``schema``; unreadable or foreign files raise
+    SchemaError naming the file (and the field)."""
     path = Path(path)
     try:
         pf = pq.ParquetFile(path)
     except (OSError, pa.ArrowException) as exc:
         raise SchemaError(f"{path}: not a readable Parquet file ({exc})") from exc
     validate(pf.schema_arrow, schema, where=str(path))
+    return pf
+
+
+def read_row_group(
+    pf: pq.ParquetFile,
+    index: int,
+    schema: pa.Schema,
+    *,
+    where: str,
+    columns: list[str] | None = None,
+) -> pa.Table:
+    """One row group, with corrupt data reported as SchemaError naming ``where``."""
+    try:
+        return pf.read_row_group(index, columns=columns or schema.names)
+    except (OSError, pa.ArrowException) as exc:
+        raise SchemaError(f"{where}: truncated or corrupt Parquet data ({exc})") from exc
+
+
+def read_table(path: str | Path, schema: pa.Schema) -> pa.Table:
+    """Read one Parquet file as ``schema``; unreadable or foreign files raise SchemaError."""
+    pf = open_parquet(path, schema)
     try:
         table = pf.read(columns=schema.names)
     except (OSError, pa.ArrowException) as exc:

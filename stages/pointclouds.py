@@ -88,15 +88,15 @@ def cloud_part(task: CloudTask) -> int:
 
     from pipeline.io import PARQUET_OPTIONS, atomic_path
 
-    src = pq.ParquetFile(task.src)
-    schemas.validate(src.schema_arrow, schemas.HAIRSTYLE_SCHEMA, where=task.src)
+    src = schemas.open_parquet(task.src, schemas.HAIRSTYLE_SCHEMA)
     out = Path(task.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = atomic_path(out)
     n = 0
     with pq.ParquetWriter(tmp, schemas.POINTCLOUD_SCHEMA, **PARQUET_OPTIONS) as writer:
         for g in task.row_groups:
-            rows = rec.hairstyles_from_table(src.read_row_group(g).cast(schemas.HAIRSTYLE_SCHEMA))
+            group = schemas.read_row_group(src, g, schemas.HAIRSTYLE_SCHEMA, where=task.src)
+            rows = rec.hairstyles_from_table(group.cast(schemas.HAIRSTYLE_SCHEMA))
             # sampled in batches, written as one row group per shard row group
             batches = [
                 _cloud_table(rows[i : i + CLOUD_BATCH], task.params)

@@ -13,7 +13,6 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 import schemas
 from pipeline.io import atomic_path, write_json
@@ -40,10 +39,15 @@ def collect(shard_dir: str | Path) -> dict[str, np.ndarray]:
     }
     splits: Counter = Counter()
     for path in files:
-        pf = pq.ParquetFile(path)
-        schemas.validate(pf.schema_arrow, schemas.HAIRSTYLE_SCHEMA, where=str(path))
+        pf = schemas.open_parquet(path, schemas.HAIRSTYLE_SCHEMA)
         for g in range(pf.num_row_groups):
-            t = pf.read_row_group(g, columns=["split", "card_length", *POINT_ATTRS])
+            t = schemas.read_row_group(
+                pf,
+                g,
+                schemas.HAIRSTYLE_SCHEMA,
+                where=str(path),
+                columns=["split", "card_length", *POINT_ATTRS],
+            )
             splits.update(t.column("split").to_pylist())
             lengths = t.column("card_length").combine_chunks()
             cl = lengths.values.to_numpy()

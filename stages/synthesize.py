@@ -180,12 +180,12 @@ def _design_hairstyle(rng, scale: float, *, n_cards: int, tri_share: float) -> l
                 phi = side * np.deg2rad(rng.uniform(70, 110))
                 theta0, theta_exit = np.deg2rad(rng.uniform(25, 50)), np.deg2rad(95)
                 length = rng.uniform(0.18, 0.34) * scale
-                flare, curl = np.deg2rad(rng.uniform(2, 12)), rng.uniform(-0.3, 0.3)
+                flare, curl = np.deg2rad(rng.uniform(1, 7)), rng.uniform(-0.2, 0.2)
             elif group == "crown":
                 phi = np.pi + rng.uniform(-1.2, 1.2)
                 theta0, theta_exit = np.deg2rad(rng.uniform(3, 15)), np.deg2rad(100)
                 length = rng.uniform(0.1, 0.16) * scale
-                flare, curl = np.deg2rad(rng.uniform(5, 20)), rng.uniform(-0.2, 0.4)
+                flare, curl = np.deg2rad(rng.uniform(3, 12)), rng.uniform(-0.2, 0.3)
             else:
                 phi = np.deg2rad(110) + (j + 0.5) / count * np.deg2rad(140) + rng.normal(0, 0.04)
                 theta0, theta_exit = (
@@ -193,7 +193,9 @@ def _design_hairstyle(rng, scale: float, *, n_cards: int, tri_share: float) -> l
                     np.deg2rad(rng.uniform(100, 112)),
                 )
                 length = long_back * rng.uniform(0.7, 1.05)
-                flare, curl = np.deg2rad(rng.uniform(3, 15)), rng.uniform(-0.3, 0.5)
+                # long hair hangs close: less flare the longer the card
+                flare = np.deg2rad(rng.uniform(1, 6)) * min(1.0, 0.25 * scale / length)
+                curl = rng.uniform(-0.2, 0.3)
             n = int(np.clip(round(length / spacing), rng.integers(20, 30), 90))
             pts = _curve(
                 rng,

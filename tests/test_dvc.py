@@ -64,6 +64,9 @@ def test_repro_runs_everything_then_nothing(project):
     assert _ran(again) == []
     metrics = _run(["dvc", "metrics", "show"], project)
     assert "accepted" in metrics and "reasons.low_recall" in metrics
+    _run(["dvc", "plots", "show", "--out", "plots_html"], project)
+    html = (project / "plots_html" / "index.html").read_text()
+    assert "hist_width" in html and "histograms.png" in html
 
 
 def test_a_param_reruns_its_stage_and_those_after(project):

@@ -184,3 +184,12 @@ def test_real_files_match_the_reference_table(real_units):
     avatar = real_units["hair_AvatarSample_C.vrm"].stats
     assert (avatar["n_components"], avatar["n_watertight"], avatar["n_cards_valid"]) == (118, 0, 0)
     assert avatar["recall"] == 0.0
+
+
+def test_non_manifold_edge_is_not_a_card():
+    """Two tubes glued along one edge: that edge has four faces, the component is open."""
+    v1, f1 = _card(8)
+    v2, f2 = _card(8, offset=0.001)
+    v2[0], v2[1] = v1[0], v1[1]  # share the first ring's first edge
+    comps, res = _analyze(np.vstack([v1, v2]), np.vstack([f1, f2 + len(v1)]))
+    assert len(res["cause"]) == 1 and _cause_names(res) == ["open"]
