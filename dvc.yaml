@@ -133,6 +133,25 @@ stages:
       - metrics/stats.json:
           cache: false
 
+  train:
+    cmd: python -m stages.train
+    deps:
+      - stages/train.py
+      - model/
+      - ${shards.out}
+      - ${pointclouds.out}
+    params:
+      - train
+    outs:
+      - ${train.out}
+    metrics:
+      - ${train.live}/metrics.json:
+          cache: false
+    plots:
+      - ${train.live}/plots/metrics:
+          cache: false
+          x: step
+
 plots:
   - plots/stats/histograms.png
   - hist_x:

@@ -69,3 +69,9 @@ stats:
 execution:
   scheduler: null
   workers: 0
+
+train:
+  out: data/model
+  config: tiny
+  max_steps: 120
+  live: dvclive

@@ -93,6 +93,7 @@ def cmd_stats(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Subcommands; `train`, `sample` and `evaluate` hand their arguments to model/."""
     ap = argparse.ArgumentParser(prog="animehair", description=__doc__)
     ap.add_argument(
         "--params", default=str(DEFAULT_PARAMS), help="params.yaml to read (default: ./params.yaml)"
@@ -145,7 +146,16 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: subcommands whose own parsers live in model/
+MODEL_COMMANDS = {"train": "model.train"}
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in MODEL_COMMANDS:
+        import importlib
+
+        return importlib.import_module(MODEL_COMMANDS[argv[0]]).main(argv[1:])
     args = build_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.WARNING,

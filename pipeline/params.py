@@ -117,6 +117,16 @@ class StatsParams:
 
 
 @dataclass(frozen=True)
+class TrainParams:
+    out: str = "data/model"
+    #: model preset (tiny, paper) or a YAML/JSON config file
+    config: str = "tiny"
+    max_steps: int = 120
+    #: DVCLive folder (metrics and loss curves for `dvc plots show`)
+    live: str = "dvclive"
+
+
+@dataclass(frozen=True)
 class ExecutionParams:
     #: address of an existing Dask scheduler; null: a LocalCluster (or DASK_SCHEDULER_ADDRESS)
     scheduler: str | None = None
@@ -138,6 +148,7 @@ class Params:
     shards: ShardsParams = field(default_factory=ShardsParams)
     pointclouds: PointcloudsParams = field(default_factory=PointcloudsParams)
     stats: StatsParams = field(default_factory=StatsParams)
+    train: TrainParams = field(default_factory=TrainParams)
     execution: ExecutionParams = field(default_factory=ExecutionParams)
 
     def replace(self, **sections: dict) -> Params:

@@ -110,8 +110,13 @@ def cloud_part(task: CloudTask) -> int:
     return n
 
 
-#: row groups of a shard per point-cloud task
+#: row groups of a shard per point-cloud task (one output file each)
 GROUPS_PER_TASK = 1
+
+
+def cloud_name(shard_index: int, row_group: int) -> str:
+    """File of the point clouds of one shard row group (readers pair them by this name)."""
+    return f"cloud-{shard_index:05d}-{row_group // GROUPS_PER_TASK:05d}.parquet"
 
 
 def build_pointclouds(shard_dir: str | Path, out_dir: str | Path, params: Params) -> int:
@@ -124,7 +129,7 @@ def build_pointclouds(shard_dir: str | Path, out_dir: str | Path, params: Params
     for si, shard in enumerate(shards):
         groups = list(range(pq.ParquetFile(shard).num_row_groups))
         for ci in range(0, len(groups), GROUPS_PER_TASK):
-            out = out_dir / f"cloud-{si:05d}-{ci // GROUPS_PER_TASK:05d}.parquet"
+            out = out_dir / cloud_name(si, ci)
             tasks.append(
                 CloudTask(
                     str(shard),

@@ -30,7 +30,11 @@ def in_process(params: Params) -> Params:
 def small_params(n: int = N_TEST, seed: int = 7) -> Params:
     p = Params()
     shares = {f"share_{k}": 1.0 / n for k in KINDS}
-    p = p.replace(synthesize={"n": n, "seed": seed, **shares}, extract={"partition_size": 8})
+    p = p.replace(
+        synthesize={"n": n, "seed": seed, **shares},
+        extract={"partition_size": 8},
+        shards={"test_size": 2, "val_size": 2},
+    )
     return in_process(p)
 
 

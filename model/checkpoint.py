@@ -1,0 +1,79 @@
+"""Checkpoints: weights in safetensors, the full config and tokenizer edges in its metadata.
+
+A checkpoint alone rebuilds the model (``load``). The optimizer state for resuming
+lives beside it (``<name>.optim.pt``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from model.config import TrainConfig
+from model.network import HairTransformer
+
+
+def save(
+    path: str | Path,
+    model: HairTransformer,
+    cfg: TrainConfig,
+    *,
+    step: int,
+    optimizer: torch.optim.Optimizer | None = None,
+    extra: dict | None = None,
+) -> Path:
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    meta = {
+        "config": json.dumps(cfg.to_dict()),
+        "step": str(step),
+        "tokenizer": json.dumps(cfg.model.tokenizer.to_dict()),
+        "format": "animehair-charm-1",
+    }
+    if extra:
+        meta["extra"] = json.dumps(extra)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    save_file(state, str(tmp), metadata=meta)
+    tmp.replace(path)
+    if optimizer is not None:
+        opt_tmp = path.with_name(f".{path.stem}.optim.tmp-{os.getpid()}")
+        torch.save({"optimizer": optimizer.state_dict(), "step": step}, opt_tmp)
+        opt_tmp.replace(optimizer_path(path))
+    return path
+
+
+def optimizer_path(path: str | Path) -> Path:
+    path = Path(path)
+    return path.with_name(f"{path.stem}.optim.pt")
+
+
+def read_metadata(path: str | Path) -> dict:
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as fh:
+        return dict(fh.metadata() or {})
+
+
+def load(
+    path: str | Path, *, device: str | torch.device = "cpu"
+) -> tuple[HairTransformer, TrainConfig, int]:
+    """Model, training config and step of a checkpoint."""
+    from safetensors.torch import load_file
+
+    meta = read_metadata(path)
+    if meta.get("format") != "animehair-charm-1":
+        raise ValueError(f"{path}: not an AnimeHair CHARM checkpoint")
+    cfg = TrainConfig.from_dict(json.loads(meta["config"]))
+    # weights come from the checkpoint, never from a configured pretrained path
+    import dataclasses
+
+    cond = dataclasses.replace(cfg.model.condition, pretrained=None)
+    model = HairTransformer(dataclasses.replace(cfg.model, condition=cond))
+    model.load_state_dict(load_file(str(path)))
+    return model.to(device), cfg, int(meta["step"])

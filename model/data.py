@@ -1,0 +1,148 @@
+"""Streaming the curated shards into padded, length-bucketed batches.
+
+Hairstyle shards and point-cloud shards are read row group by row group with pyarrow
+(the point-cloud stage writes one file per shard row group, rows in the same order), so
+memory holds one bucket of hairstyles, never the whole set.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+from torch.utils.data import IterableDataset, get_worker_info
+
+import schemas
+from model.network import Batch
+from model.tokenizer import PAD, TokenizerConfig, TokenSequence, build_sequence, encode_points
+from pipeline import records as rec
+from stages.pointclouds import cloud_name
+
+
+@dataclass(frozen=True)
+class Sample:
+    hairstyle_id: str
+    seq: TokenSequence
+    cloud: np.ndarray  # (n, 6) float32: points and normals
+
+
+def shard_units(shard_dir: str | Path, cloud_dir: str | Path) -> list[tuple[Path, int, Path]]:
+    """(shard file, row group, point-cloud file) of every row group, in order."""
+    shard_dir, cloud_dir = Path(shard_dir), Path(cloud_dir)
+    shards = sorted(shard_dir.glob("shard-*.parquet")) or sorted(
+        (shard_dir / "shards").glob("shard-*.parquet")
+    )
+    units = []
+    for si, shard in enumerate(shards):
+        for g in range(pq.ParquetFile(shard).num_row_groups):
+            units.append((shard, g, cloud_dir / cloud_name(si, g)))
+    return units
+
+
+def subsample_seed(hairstyle_id: str, seed: int, epoch: int) -> int:
+    return zlib.crc32(f"{hairstyle_id}:{seed}:{epoch}".encode())
+
+
+class ShardDataset(IterableDataset):
+    """Samples of one split; row groups spread over DDP ranks and DataLoader workers."""
+
+    def __init__(
+        self,
+        shard_dir,
+        cloud_dir,
+        *,
+        split: str | None,
+        tokenizer: TokenizerConfig,
+        n_points: int,
+        seed: int = 0,
+        rank: int = 0,
+        world: int = 1,
+        shuffle: bool = True,
+    ):
+        self.units = shard_units(shard_dir, cloud_dir)
+        self.split, self.tok, self.n_points = split, tokenizer, n_points
+        self.seed, self.rank, self.world, self.shuffle = seed, rank, world, shuffle
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def _my_units(self) -> list:
+        units = list(self.units)
+        if self.shuffle:
+            np.random.default_rng([self.seed, self.epoch]).shuffle(units)
+        info = get_worker_info()
+        n_workers, wid = (info.num_workers, info.id) if info else (1, 0)
+        return units[self.rank * n_workers + wid :: self.world * n_workers]
+
+    def __iter__(self) -> Iterator[Sample]:
+        for shard, group, cloud_path in self._my_units():
+            pf = schemas.open_parquet(shard, schemas.HAIRSTYLE_SCHEMA)
+            table = schemas.read_row_group(pf, group, schemas.HAIRSTYLE_SCHEMA, where=str(shard))
+            clouds = schemas.read_table(cloud_path, schemas.POINTCLOUD_SCHEMA)
+            ids = clouds.column("hairstyle_id").to_pylist()
+            pts = rec.list_values(clouds.column("points"))
+            nrm = rec.list_values(clouds.column("normals"))
+            for h, cid, p, n in zip(
+                rec.hairstyles_from_table(table.cast(schemas.HAIRSTYLE_SCHEMA)),
+                ids,
+                pts,
+                nrm,
+                strict=True,
+            ):
+                if cid != h.ident.hairstyle_id:
+                    raise ValueError(
+                        f"{cloud_path}: point clouds out of step with {shard} "
+                        f"({cid} != {h.ident.hairstyle_id})"
+                    )
+                if self.split is not None and h.split != self.split:
+                    continue
+                yield self.sample(h, p.reshape(-1, 3), n.reshape(-1, 3))
+
+    def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray) -> Sample:
+        levels = encode_points(h.points, h.width, h.thickness, self.tok)
+        seq = build_sequence(levels, h.card_length, self.tok)
+        rng = np.random.default_rng(subsample_seed(h.ident.hairstyle_id, self.seed, self.epoch))
+        pick = rng.choice(len(points), size=min(self.n_points, len(points)), replace=False)
+        cloud = np.concatenate([points[pick], normals[pick]], axis=1).astype(np.float32)
+        return Sample(h.ident.hairstyle_id, seq, cloud)
+
+
+def collate(samples: list[Sample]) -> Batch:
+    """Right-pad to the longest sequence of the batch."""
+    t = max(len(s.seq) for s in samples)
+    kind = torch.full((len(samples), t), PAD, dtype=torch.long)
+    levels = torch.zeros((len(samples), t, 5), dtype=torch.long)
+    for i, s in enumerate(samples):
+        n = len(s.seq)
+        kind[i, :n] = torch.from_numpy(s.seq.kind)
+        levels[i, :n] = torch.from_numpy(s.seq.levels)
+    cloud = torch.from_numpy(np.stack([s.cloud for s in samples]))
+    return Batch(cloud, kind, levels)
+
+
+def bucketed(
+    samples: Iterator[Sample], *, batch_size: int, bucket_size: int, seed: int
+) -> Iterator[Batch]:
+    """Hold ``bucket_size`` samples, sort them by length, cut batches, shuffle the batches."""
+    rng = np.random.default_rng(seed)
+    bucket: list[Sample] = []
+
+    def flush():
+        bucket.sort(key=lambda s: len(s.seq))
+        batches = [bucket[i : i + batch_size] for i in range(0, len(bucket), batch_size)]
+        for j in rng.permutation(len(batches)):
+            yield collate(batches[j])
+        bucket.clear()
+
+    for s in samples:
+        bucket.append(s)
+        if len(bucket) >= bucket_size:
+            yield from flush()
+    if bucket:
+        yield from flush()

@@ -1,0 +1,282 @@
+"""Training from curated shards: AdamW, accumulation, bf16 autocast, clipping, DDP, DVCLive.
+
+animehair train --config tiny --shards data/shards --pointclouds data/pointclouds --out models/tiny
+torchrun --nproc-per-node 8 -m model.train --config paper ...     # DDP (nccl on GPUs)
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+
+import torch
+from tqdm.auto import tqdm
+
+from model import checkpoint
+from model.config import TrainConfig, load_config
+from model.data import ShardDataset, bucketed
+from model.network import Batch, HairTransformer, parameter_count
+from model.tokenizer import POINT
+
+log = logging.getLogger(__name__)
+
+
+def setup_distributed() -> tuple[int, int, torch.device]:
+    """Rank, world size and device; initializes torch.distributed under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if torch.cuda.is_available():
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        device = torch.device("cuda", local)
+        torch.cuda.set_device(device)
+    else:
+        device = torch.device("cpu")
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return rank, world, device
+
+
+def autocast(device: torch.device, precision: str):
+    """bf16 autocast where asked for (``bf16``) or where it pays (``auto``: CUDA with bf16)."""
+    use = precision == "bf16" or (
+        precision == "auto" and device.type == "cuda" and torch.cuda.is_bf16_supported()
+    )
+    if not use:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+
+
+def lr_at(step: int, cfg: TrainConfig) -> float:
+    """Linear warm-up, then cosine decay to a tenth."""
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    progress = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.max_steps - cfg.warmup_steps))
+    return cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * progress)))
+
+
+def batches_forever(ds: ShardDataset, cfg: TrainConfig):
+    epoch = 0
+    while True:
+        ds.set_epoch(epoch)
+        n = 0
+        for b in bucketed(
+            iter(ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=cfg.seed + epoch
+        ):
+            n += 1
+            yield b
+        if n == 0:
+            raise ValueError("the training split is empty")
+        epoch += 1
+
+
+@torch.no_grad()
+def evaluate_loss(model: HairTransformer, batches: list[Batch], cfg: TrainConfig, device) -> dict:
+    model.eval()
+    tot, parts, n = 0.0, {"ce": 0.0, "mos": 0.0, "eos": 0.0}, 0
+    for b in batches:
+        with autocast(device, cfg.precision):
+            logits, loss = model(
+                b.to(device), mos_pos_weight=cfg.mos_pos_weight, eos_pos_weight=cfg.eos_pos_weight
+            )
+        tot += float(loss)
+        for k in parts:
+            parts[k] += float(logits["parts"][k])
+        n += 1
+    model.train()
+    return {"loss": tot / max(n, 1), **{k: v / max(n, 1) for k, v in parts.items()}}
+
+
+def train(
+    cfg: TrainConfig,
+    shards: str | Path,
+    pointclouds: str | Path,
+    out: str | Path,
+    *,
+    resume: str | Path | None = None,
+    live_dir: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """Train ``cfg`` on the train split; returns the final metrics (also in ``out/metrics.json``)."""
+    rank, world, device = setup_distributed()
+    torch.manual_seed(cfg.seed + rank)
+    out = Path(out)
+    model = HairTransformer(cfg.model).to(device)
+    opt = torch.optim.AdamW(
+        model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay
+    )
+    start = 0
+    if resume:
+        loaded, _, start = checkpoint.load(resume, device=device)
+        model.load_state_dict(loaded.state_dict())
+        opt_state = checkpoint.optimizer_path(resume)
+        if opt_state.exists():
+            opt.load_state_dict(torch.load(opt_state, map_location=device)["optimizer"])
+    ddp = model
+    if world > 1:
+        ddp = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device] if device.type == "cuda" else None
+        )
+    train_ds = ShardDataset(
+        shards,
+        pointclouds,
+        split="train",
+        tokenizer=cfg.model.tokenizer,
+        n_points=cfg.model.condition.n_points,
+        seed=cfg.seed,
+        rank=rank,
+        world=world,
+    )
+    val_ds = ShardDataset(
+        shards,
+        pointclouds,
+        split="val",
+        tokenizer=cfg.model.tokenizer,
+        n_points=cfg.model.condition.n_points,
+        seed=cfg.seed + 1,
+        shuffle=False,
+    )
+    val = []
+    for b in bucketed(iter(val_ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=0):
+        val.append(b)
+        if len(val) >= cfg.eval_batches:
+            break
+    live = None
+    if live_dir is not None and rank == 0:
+        from dvclive import Live
+
+        live = Live(
+            dir=str(live_dir), save_dvc_exp=False, dvcyaml=False, report=None, resume=bool(resume)
+        )
+        live.log_params({"config": json.dumps(cfg.to_dict()), "parameters": parameter_count(model)})
+    it = batches_forever(train_ds, cfg)
+    bar = tqdm(
+        range(start, cfg.max_steps), disable=not progress or rank != 0, desc="train", unit="step"
+    )
+    history = []
+    t0, tokens = time.perf_counter(), 0
+    metrics: dict = {}
+    for step in bar:
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, cfg)
+        loss_acc = 0.0
+        for micro in range(cfg.grad_accum):
+            batch = next(it).to(device)
+            sync = (
+                contextlib.nullcontext()
+                if (world == 1 or micro == cfg.grad_accum - 1)
+                else ddp.no_sync()
+            )
+            with sync, autocast(device, cfg.precision):
+                _, loss = ddp(
+                    batch, mos_pos_weight=cfg.mos_pos_weight, eos_pos_weight=cfg.eos_pos_weight
+                )
+                (loss / cfg.grad_accum).backward()
+            loss_acc += float(loss.detach()) / cfg.grad_accum
+            tokens += int((batch.kind == POINT).sum())
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip))
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        rate = tokens / (time.perf_counter() - t0)
+        bar.set_postfix(loss=f"{loss_acc:.3f}", tok_s=f"{rate:.0f}")
+        row = {
+            "step": step + 1,
+            "train_loss": loss_acc,
+            "lr": lr_at(step, cfg),
+            "grad_norm": grad_norm,
+            "tokens_per_s": rate,
+        }
+        last = step + 1 == cfg.max_steps
+        if val and ((step + 1) % cfg.eval_every == 0 or last or step == start):
+            row.update({f"val_{k}": v for k, v in evaluate_loss(model, val, cfg, device).items()})
+        history.append(row)
+        if live is not None:
+            for k, v in row.items():
+                if k != "step":
+                    live.log_metric(
+                        k.replace("_", "/", 1) if k.startswith(("train_", "val_")) else k, v
+                    )
+            live.next_step()
+        if rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or last):
+            checkpoint.save(out / "model.safetensors", model, cfg, step=step + 1, optimizer=opt)
+    if rank == 0 and history:
+        vals = [h for h in history if "val_loss" in h]
+        metrics = {
+            "steps": history[-1]["step"],
+            "train_loss": history[-1]["train_loss"],
+            "tokens_per_s": history[-1]["tokens_per_s"],
+            "parameters": parameter_count(model),
+        }
+        if vals:
+            metrics.update(
+                {"val_loss_first": vals[0]["val_loss"], "val_loss": vals[-1]["val_loss"]}
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        (out / "history.json").write_text(json.dumps(history))
+        if live is not None:
+            for k, v in metrics.items():
+                live.summary[k] = v
+            live.end()
+    if world > 1:
+        torch.distributed.destroy_process_group()
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="animehair train", description=__doc__)
+    ap.add_argument("--config", default="tiny", help="preset (tiny, paper) or a YAML/JSON file")
+    ap.add_argument("--shards", required=True, help="shards folder (OUT or OUT/shards)")
+    ap.add_argument("--pointclouds", help="point-cloud folder (default: beside the shards)")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--resume", help="checkpoint to resume from")
+    ap.add_argument("--live", help="DVCLive folder for metrics and plots")
+    ap.add_argument("--steps", type=int, help="override max_steps")
+    ap.add_argument("--precision", choices=["auto", "bf16", "fp32"])
+    args = ap.parse_args(argv)
+    over = {}
+    if args.steps:
+        over["max_steps"] = args.steps
+    if args.precision:
+        over["precision"] = args.precision
+    cfg = load_config(args.config, over)
+    shards = Path(args.shards)
+    clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(shards)
+    logging.basicConfig(level=logging.INFO)
+    metrics = train(cfg, shards, clouds, args.out, resume=args.resume, live_dir=args.live)
+    print(json.dumps(metrics, indent=2))  # noqa: T201
+    return 0
+
+
+def default_clouds(shards: Path) -> Path:
+    """OUT/pointclouds beside OUT/shards (a build), or data/pointclouds beside data/shards."""
+    root = shards.parent if shards.name == "shards" and not (shards / "shards").exists() else shards
+    for cand in (root / "pointclouds", root.parent / "pointclouds"):
+        if cand.exists():
+            return cand
+    raise FileNotFoundError(f"no point clouds found beside {shards}; pass --pointclouds")
+
+
+def stage_main() -> None:
+    """The DVC ``train`` stage: the configured preset on data/shards, curves through DVCLive."""
+    from pipeline.params import load_params
+
+    logging.basicConfig(level=logging.INFO)
+    params = load_params()
+    cfg = load_config(params.train.config, {"max_steps": params.train.max_steps})
+    train(
+        cfg,
+        Path(params.shards.out) / "shards",
+        params.pointclouds.out,
+        params.train.out,
+        live_dir=params.train.live,
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,102 @@
+"""The transformer: causality, padding, overfitting one batch, checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from model import checkpoint
+from model.config import tiny
+from model.data import Sample, collate
+from model.network import HairTransformer, parameter_count
+from model.tokenizer import PAD, build_sequence
+
+torch.set_num_threads(2)
+
+
+def _samples(n=2, seed=0, n_points=64):
+    rng = np.random.default_rng(seed)
+    cfg = tiny().model
+    out = []
+    for i in range(n):
+        lens = rng.integers(3, 8, size=rng.integers(2, 4))
+        levels = np.stack([rng.integers(0, m, lens.sum()) for m in cfg.tokenizer.n_levels], 1)
+        seq = build_sequence(levels, lens, cfg.tokenizer)
+        cloud = rng.normal(size=(n_points, 6)).astype(np.float32)
+        out.append(Sample(f"h{i}", seq, cloud))
+    return out
+
+
+def _model(seed=0):
+    torch.manual_seed(seed)
+    return HairTransformer(tiny().model).eval()
+
+
+def test_attention_is_causal():
+    model = _model()
+    batch = collate(_samples(1))
+    base = model.run_blocks(
+        torch.cat(
+            [model.encode_condition(batch.cloud), model.embed_tokens(batch.kind, batch.levels)], 1
+        )
+    )
+    changed = batch.levels.clone()
+    changed[0, -2] = (changed[0, -2] + 7) % 100
+    after = model.run_blocks(
+        torch.cat([model.encode_condition(batch.cloud), model.embed_tokens(batch.kind, changed)], 1)
+    )
+    n_cond = model.cfg.condition.n_latents
+    t = batch.kind.shape[1]
+    torch.testing.assert_close(base[:, : n_cond + t - 2], after[:, : n_cond + t - 2])
+    assert not torch.allclose(base[:, -2:], after[:, -2:])
+
+
+def test_padding_does_not_change_the_loss_of_a_sample():
+    model = _model()
+    s = _samples(3, seed=1)
+    alone = collate([s[0]])
+    padded = collate(s)
+    assert (padded.kind[0] == PAD).any() or len(s[0].seq) == padded.kind.shape[1]
+    _, l_alone = model(alone)
+    logits_b, _ = model(padded)
+    logits_a, _ = model(alone)
+    n = logits_a["x"].shape[0]
+    torch.testing.assert_close(logits_a["x"], logits_b["x"][:n], rtol=1e-4, atol=1e-4)
+    assert torch.isfinite(l_alone)
+
+
+def test_one_batch_overfits():
+    torch.manual_seed(0)
+    model = HairTransformer(tiny().model)
+    batch = collate(_samples(2, seed=3))
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    first = None
+    for _ in range(250):
+        _, loss = model(batch)
+        first = float(loss.detach()) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss.detach()) < first / 10, (first, float(loss.detach()))
+
+
+def test_checkpoint_round_trip(tmp_path):
+    model = _model(seed=5)
+    cfg = tiny()
+    path = checkpoint.save(tmp_path / "m.safetensors", model, cfg, step=7)
+    again, cfg2, step = checkpoint.load(path)
+    again.eval()
+    batch = collate(_samples(2))
+    torch.testing.assert_close(model(batch)[0]["x"], again(batch)[0]["x"])
+    assert step == 7 and cfg2 == cfg
+    assert checkpoint.read_metadata(path)["tokenizer"]
+
+
+def test_paper_config_size():
+    from model.config import paper
+
+    model = HairTransformer(paper().model)
+    n = parameter_count(model)
+    blocks = sum(parameter_count(b) for b in model.blocks)
+    assert 40e6 < blocks < 45e6  # 6 layers x 768 hidden
+    assert n > blocks
