@@ -102,7 +102,7 @@ def train(
     live_dir: str | Path | None = None,
     progress: bool = True,
 ) -> dict:
-    """Train ``cfg`` on the train split; returns the final metrics (also in ``out/metrics.json``)."""
+    """Train ``cfg`` on the train split; returns the final metrics (also ``out/metrics.json``)."""
     rank, world, device = setup_distributed()
     torch.manual_seed(cfg.seed + rank)
     out = Path(out)
