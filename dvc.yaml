@@ -152,8 +152,25 @@ stages:
           cache: false
           x: step
 
+  evaluate:
+    cmd: python -m stages.evaluate
+    deps:
+      - stages/evaluate.py
+      - model/
+      - ${train.out}
+      - ${shards.out}
+      - ${pointclouds.out}
+    params:
+      - evaluate
+    outs:
+      - ${evaluate.out}
+    metrics:
+      - metrics/evaluate.json:
+          cache: false
+
 plots:
   - plots/stats/histograms.png
+  - data/evaluate/contact_sheet.png
   - hist_x:
       y:
         plots/stats/hist_x.csv: count

@@ -75,3 +75,10 @@ train:
   config: tiny
   max_steps: 120
   live: dvclive
+
+evaluate:
+  out: data/evaluate
+  max_hairstyles: 3
+  max_tokens: 2500
+  temperature: 0.0
+  seed: 0

@@ -147,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: subcommands whose own parsers live in model/
-MODEL_COMMANDS = {"train": "model.train"}
+MODEL_COMMANDS = {"train": "model.train", "sample": "model.sample", "evaluate": "model.evaluate"}
 
 
 def main(argv: list[str] | None = None) -> int:

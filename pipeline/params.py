@@ -127,6 +127,15 @@ class TrainParams:
 
 
 @dataclass(frozen=True)
+class EvaluateParams:
+    out: str = "data/evaluate"
+    max_hairstyles: int = 3
+    max_tokens: int = 2500
+    temperature: float = 0.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class ExecutionParams:
     #: address of an existing Dask scheduler; null: a LocalCluster (or DASK_SCHEDULER_ADDRESS)
     scheduler: str | None = None
@@ -149,6 +158,7 @@ class Params:
     pointclouds: PointcloudsParams = field(default_factory=PointcloudsParams)
     stats: StatsParams = field(default_factory=StatsParams)
     train: TrainParams = field(default_factory=TrainParams)
+    evaluate: EvaluateParams = field(default_factory=EvaluateParams)
     execution: ExecutionParams = field(default_factory=ExecutionParams)
 
     def replace(self, **sections: dict) -> Params:

@@ -48,10 +48,11 @@ def draw_mesh(ax, vertices, faces, face_group, *, view: str, colors=None, title:
         PolyCollection(xy[order], facecolors=np.clip(rgb[order], 0, 1), edgecolors="none")
     )
     if len(xy):
+        # a square window around the data, so every panel keeps its proportions
         lo, hi = xy.reshape(-1, 2).min(0), xy.reshape(-1, 2).max(0)
-        pad = 0.05 * max(hi - lo)
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        mid, half = (lo + hi) / 2, 0.55 * max(float((hi - lo).max()), 1e-6)
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])

@@ -152,3 +152,17 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+def find_cloud(cloud_dir: str | Path, hairstyle_id: str) -> np.ndarray:
+    """(n, 6) points and normals of one hairstyle from a point-cloud folder."""
+    import pyarrow.compute as pc
+
+    for path in sorted(Path(cloud_dir).glob("cloud-*.parquet")):
+        table = schemas.read_table(path, schemas.POINTCLOUD_SCHEMA)
+        hit = table.filter(pc.equal(table.column("hairstyle_id"), hairstyle_id))
+        if hit.num_rows:
+            pts = np.asarray(hit.column("points")[0].values).reshape(-1, 3)
+            nrm = np.asarray(hit.column("normals")[0].values).reshape(-1, 3)
+            return np.concatenate([pts, nrm], axis=1)
+    raise KeyError(f"no point cloud for {hairstyle_id!r} in {cloud_dir}")

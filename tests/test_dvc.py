@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -39,8 +40,11 @@ def project(tmp_path_factory):
         (dst / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(REPO / rel, dst / rel)
     params = yaml.safe_load((dst / "params.yaml").read_text())
-    params["synthesize"]["n"] = 8
+    params["synthesize"]["n"] = 10
     params["execution"]["workers"] = -1
+    params["shards"].update(test_size=1, val_size=1)
+    params["train"]["max_steps"] = 3
+    params["evaluate"].update(max_hairstyles=1, max_tokens=40)
     (dst / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     _run(["git", "init", "-q"], dst)
     _run(["git", "add", "-A"], dst)
@@ -60,6 +64,8 @@ def test_repro_runs_everything_then_nothing(project):
     assert _ran(out) == list(stages)
     assert (project / "metrics" / "shards.json").exists()
     assert (project / "plots" / "stats" / "histograms.png").exists()
+    assert (project / "dvclive" / "metrics.json").exists()
+    assert json.loads((project / "metrics" / "evaluate.json").read_text())["hairstyles"] == 1
     again = _run(["dvc", "repro"], project)
     assert _ran(again) == []
     metrics = _run(["dvc", "metrics", "show"], project)
@@ -90,8 +96,9 @@ def test_push_and_pull_with_a_local_remote(project, tmp_path):
 
 def test_real_input_dir_skips_synthesis(project, real_vroid):
     _set(project, "input", "dir", str(real_vroid))
-    _run(["dvc", "repro"], project)
-    assert (project / "data" / "corpus" / "SKIPPED").exists()
+    # the data path (one accepted file cannot train): synthesize is not upstream any more
+    ran = _ran(_run(["dvc", "repro", "stats"], project))
+    assert "synthesize" not in ran and "extract" in ran
     import schemas
 
     rows = schemas.read_table(

@@ -76,3 +76,14 @@ def test_preview_renders(corpus, tmp_path):
     ][:2]
     out = render_preview(corpus, names, tmp_path / "preview.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_stage_skips_when_input_is_real_data(tmp_path):
+    from pipeline.params import Params
+    from stages.synthesize import main
+
+    p = Params().replace(
+        input={"dir": str(tmp_path / "real")}, synthesize={"out": str(tmp_path / "c")}
+    )
+    main(p)
+    assert (tmp_path / "c" / "SKIPPED").exists() and not list((tmp_path / "c").glob("*.vrm"))

@@ -1,0 +1,85 @@
+"""Geometric metrics of the paper (section 4.1 and table 4), on point sets in normalized units.
+
+All distances are Euclidean (not squared). ``a`` is the prediction, ``b`` the ground truth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
+
+#: points per set for the exact EMD assignment (paper: 1,000-point subsample)
+EMD_POINTS = 1000
+VOXEL_RES = 16
+VOXEL_RANGE = (-0.5, 0.5)
+
+
+def _nn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each point of ``a`` to its nearest point of ``b``, (n,)."""
+    return cKDTree(b).query(a)[0]
+
+
+def chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    """Chamfer distance: the mean of the two directed mean nearest-neighbour distances,
+    ``(mean_a min_b |a - b| + mean_b min_a |a - b|) / 2``."""
+    return 0.5 * (float(_nn(a, b).mean()) + float(_nn(b, a).mean()))
+
+
+def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    """Hausdorff distance: the larger of the two directed max nearest-neighbour distances."""
+    return max(float(_nn(a, b).max()), float(_nn(b, a).max()))
+
+
+def _subsample(x: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    return x if len(x) <= n else x[rng.choice(len(x), size=n, replace=False)]
+
+
+def emd(a: np.ndarray, b: np.ndarray, *, n: int = EMD_POINTS, seed: int = 0) -> float:
+    """Earth Mover's distance: both sets subsampled (seeded) to the same ``min(n, |a|, |b|)``
+    points, then the mean distance of the exact optimal one-to-one assignment
+    (``scipy.optimize.linear_sum_assignment``)."""
+    rng = np.random.default_rng(seed)
+    m = min(n, len(a), len(b))
+    sa, sb = _subsample(a, m, rng), _subsample(b, m, rng)
+    cost = cdist(sa, sb)
+    rows, cols = linear_sum_assignment(cost)
+    return float(cost[rows, cols].mean())
+
+
+def voxel_iou(a: np.ndarray, b: np.ndarray, *, res: int = VOXEL_RES, bounds=VOXEL_RANGE) -> float:
+    """Intersection over union of the voxels (``res``^3 over ``bounds``^3) the sets occupy."""
+    lo, hi = bounds
+
+    def occupied(x):
+        idx = np.clip(((x - lo) / (hi - lo) * res).astype(np.int64), 0, res - 1)
+        return set(np.ravel_multi_index(idx.T, (res, res, res)).tolist())
+
+    va, vb = occupied(a), occupied(b)
+    union = len(va | vb)
+    return len(va & vb) / union if union else 1.0
+
+
+def all_metrics(a: np.ndarray, b: np.ndarray, *, seed: int = 0) -> dict[str, float]:
+    return {
+        "chamfer": chamfer(a, b),
+        "emd": emd(a, b, seed=seed),
+        "hausdorff": hausdorff(a, b),
+        "voxel_iou": voxel_iou(a, b),
+    }
+
+
+def card_metrics(
+    pred_cards: list[np.ndarray], true_cards: list[np.ndarray], *, seed: int = 0
+) -> dict:
+    """Card-level variants (paper table 4): every predicted card is matched to the true card
+    of least Chamfer distance and every true card to its nearest predicted card; the
+    metrics of all matched pairs are averaged (both directions pooled)."""
+    if not pred_cards or not true_cards:
+        return {f"card_{k}": float("nan") for k in ("chamfer", "emd", "hausdorff", "voxel_iou")}
+    cd = np.array([[chamfer(p, t) for t in true_cards] for p in pred_cards])  # (P, T)
+    pairs = [(i, int(cd[i].argmin())) for i in range(len(pred_cards))]
+    pairs += [(int(cd[:, j].argmin()), j) for j in range(len(true_cards))]
+    rows = [all_metrics(pred_cards[i], true_cards[j], seed=seed) for i, j in pairs]
+    return {f"card_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]}

@@ -1,0 +1,13 @@
+"""Evaluate: generate from the test split's point clouds and score (model/evaluate.py)."""
+
+from __future__ import annotations
+
+
+def main() -> None:
+    from model.evaluate import stage_main
+
+    stage_main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,193 @@
+"""Sampling: cache equivalence, each inference rule on a constructed case, the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import torch
+import trimesh
+
+from model.config import tiny
+from model.network import HairTransformer
+from model.sample import SampleConfig, generate
+from model.tokenizer import TokenizerConfig, discretize
+
+TOK = TokenizerConfig()
+
+
+def test_cached_equals_uncached_at_temperature_zero():
+    torch.manual_seed(0)
+    model = HairTransformer(tiny().model).eval()
+    cloud = torch.randn(2, 64, 6)
+    cfg = SampleConfig(temperature=0.0, max_tokens=40, root_check=False)
+    a = generate(model, cloud, cfg)
+    b = generate(model, cloud, dataclasses.replace(cfg, use_cache=False))
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.card_length, y.card_length)
+        np.testing.assert_array_equal(x.points, y.points)
+
+
+class Scripted(HairTransformer):
+    """The real decoding interface with scripted heads: f carries the step number."""
+
+    def __init__(self, *, path, mos_at=(), eos_from=None):
+        super().__init__(tiny().model)
+        self.path, self.mos_at, self.eos_from = path, set(mos_at), eos_from
+
+    def start(self, cloud, *, use_cache=True):
+        self.t = 0
+        return torch.zeros(cloud.shape[0], 1), {}
+
+    def step(self, state, kind, levels):
+        self.t += 1
+        return torch.full((kind.shape[0], 1), float(self.t))
+
+    def mos_head(self, f):
+        return torch.where(torch.tensor([int(v) in self.mos_at for v in f[:, 0]]), 9.0, -9.0)[
+            :, None
+        ]
+
+    def eos_head(self, f):
+        on = self.eos_from is not None and int(f[0, 0]) >= self.eos_from
+        return torch.full((f.shape[0], 1), 9.0 if on else -9.0)
+
+    def position_logits(self, f):
+        xyz = self.path(int(f[0, 0]))
+        out = []
+        for axis, name in enumerate("xyz"):
+            pw = TOK.attribute(name)
+            lg = torch.full((f.shape[0], pw.n_levels), -20.0)
+            lg[:, int(discretize(np.array([xyz[axis]]), edges=pw.edges, levels=pw.levels)[0])] = 5.0
+            if len(xyz) > 3:  # a second choice for root verification
+                lg[
+                    :,
+                    int(discretize(np.array([xyz[3 + axis]]), edges=pw.edges, levels=pw.levels)[0]),
+                ] = 4.0
+            out.append(lg)
+        return out
+
+    def width_logits(self, f, levels):
+        lg = torch.full((f.shape[0], 128), -20.0)
+        lg[:, 10] = 5.0
+        return lg
+
+    def thickness_logits(self, f, levels):
+        return self.width_logits(f, levels)
+
+
+def _line(t):
+    return (0.0, 0.3 - 0.004 * (t % 1000), 0.0)
+
+
+CLOUD = torch.zeros(1, 16, 6)
+POINTS = [np.array([[0.0, 0.3, 0.0]])]
+BASE = SampleConfig(temperature=0.0, max_tokens=60, root_check=False, spline_stop=False)
+
+
+def _run(model, cfg, points=POINTS):
+    return generate(model, CLOUD, cfg, input_points=points)[0]
+
+
+def test_mos_rule():
+    model = Scripted(path=_line, mos_at={5, 12})
+    assert _run(model, BASE).card_length.tolist()[:2] == [5, 6]
+    assert _run(model, dataclasses.replace(BASE, mos=False)).card_length.tolist() == [59]
+
+
+def test_spline_rule_ends_a_card_at_a_jump():
+    def jump(t):
+        return (0.0, 0.3 - 0.004 * t, 0.0) if t < 9 else (0.1, 0.3 - 0.004 * t, 0.0)
+
+    model = Scripted(path=jump)
+    with_rule = _run(model, dataclasses.replace(BASE, spline_stop=True, max_tokens=20))
+    without = _run(model, dataclasses.replace(BASE, max_tokens=20))
+    assert with_rule.card_length[0] == 9 and with_rule.events["spline_stop"] >= 1
+    assert without.card_length[0] == 19
+
+
+def test_eos_only_after_ten_cards():
+    model = Scripted(path=_line, mos_at=set(range(2, 100, 2)), eos_from=1)
+    g = _run(model, dataclasses.replace(BASE, max_tokens=200))
+    assert len(g.card_length) == 11 and g.events["eos_ignored"] > 0
+    g0 = _run(model, dataclasses.replace(BASE, max_tokens=200, eos_after_cards=0))
+    assert len(g0.card_length) == 1
+
+
+def test_root_verification_takes_the_candidate_near_the_cloud():
+    far, near = (0.3, -0.3, 0.3), (0.0, 0.3, 0.0)
+    model = Scripted(path=lambda t: far + near, mos_at={2})
+    fixed = _run(model, dataclasses.replace(BASE, root_check=True, max_tokens=3))
+    plain = _run(model, dataclasses.replace(BASE, max_tokens=3))
+    assert np.abs(fixed.points[0] - near).max() < 0.01 and fixed.events["root_fixed"] == 1
+    assert np.abs(plain.points[0] - far).max() < 0.01
+
+
+def test_length_normalization():
+    model = Scripted(path=_line)
+    g = _run(model, dataclasses.replace(BASE, max_tokens=130))
+    assert g.card_length[0] == 80 and g.events["hard_stop"] == 1
+    raw = _run(model, dataclasses.replace(BASE, max_tokens=130, length_norm=False))
+    assert raw.card_length[0] == 129
+
+
+def test_sample_and_evaluate_cli(built, tmp_path):
+    from model import checkpoint
+    from pipeline.cli import main
+
+    torch.manual_seed(0)
+    ckpt = checkpoint.save(
+        tmp_path / "m.safetensors", HairTransformer(tiny().model), tiny(), step=0
+    )
+    import pyarrow.parquet as pq
+
+    hid = pq.read_table(
+        next((built / "shards").glob("*.parquet")), columns=["hairstyle_id"]
+    ).column(0)[0]
+    out = tmp_path / "s.glb"
+    assert (
+        main(
+            [
+                "sample",
+                "--checkpoint",
+                str(ckpt),
+                "--shards",
+                str(built / "shards"),
+                "--id",
+                str(hid),
+                "--out",
+                str(out),
+                "--max-tokens",
+                "40",
+                "--temperature",
+                "0",
+            ]
+        )
+        == 0
+    )
+    scene = trimesh.load(out, force="scene")
+    assert len(scene.geometry) >= 1
+    assert out.with_suffix(".parquet").exists()
+    ev = tmp_path / "ev"
+    assert (
+        main(
+            [
+                "evaluate",
+                "--checkpoint",
+                str(ckpt),
+                "--shards",
+                str(built / "shards"),
+                "--out",
+                str(ev),
+                "--max-hairstyles",
+                "1",
+                "--max-tokens",
+                "30",
+            ]
+        )
+        == 0
+    )
+    metrics = json.loads((ev / "metrics.json").read_text())
+    assert metrics["hairstyles"] == 1 and "repr_chamfer" in metrics
+    assert (ev / "per_hairstyle.parquet").exists()
