@@ -25,14 +25,22 @@ def fourier_features(x: torch.Tensor, n_frequencies: int) -> torch.Tensor:
 
 
 class MultiHeadAttention(nn.Module):
-    """Attention through ``scaled_dot_product_attention``; optional KV cache for decoding."""
+    """Attention through ``scaled_dot_product_attention``; optional KV cache for decoding.
+
+    Self-attention projects q, k, v with one fused matrix; cross-attention (``kv_dim``
+    given) projects queries and the context separately.
+    """
 
     def __init__(self, dim: int, n_heads: int, *, kv_dim: int | None = None, dropout: float = 0.0):
         super().__init__()
         assert dim % n_heads == 0, (dim, n_heads)
         self.n_heads = n_heads
-        self.q = nn.Linear(dim, dim)
-        self.kv = nn.Linear(kv_dim or dim, 2 * dim)
+        self.cross = kv_dim is not None
+        if self.cross:
+            self.q = nn.Linear(dim, dim)
+            self.kv = nn.Linear(kv_dim, 2 * dim)
+        else:
+            self.qkv = nn.Linear(dim, 3 * dim)
         self.out = nn.Linear(dim, dim)
         self.dropout = dropout
 
@@ -48,34 +56,48 @@ class MultiHeadAttention(nn.Module):
         causal: bool = False,
         cache: dict | None = None,
     ) -> torch.Tensor:
-        """x (B, T, C); context (B, S, Ckv) for cross-attention (default: x itself).
+        """x (B, T, C); context (B, S, Ckv) for cross-attention.
 
-        With ``cache`` (a dict), keys and values of earlier calls are prepended and the new
-        ones stored: feeding one token at a time then equals a causal pass over the whole.
+        With ``cache`` (a dict), keys and values of earlier calls are kept in a buffer of
+        ``cache["capacity"]`` positions and the new ones appended: feeding one token at a
+        time then equals a causal pass over the whole sequence.
         """
         b, t, c = x.shape
-        q = self._heads(self.q(x))
-        k, v = self.kv(x if context is None else context).chunk(2, dim=-1)
-        k, v = self._heads(k), self._heads(v)
-        if cache is not None:
-            if "k" in cache:
-                k = torch.cat([cache["k"], k], dim=2)
-                v = torch.cat([cache["v"], v], dim=2)
-            cache["k"], cache["v"] = k, v
-        # a causal mask is only needed when several new queries see each other
-        is_causal = causal and t > 1
-        if is_causal and k.shape[2] != t:
-            # queries are the last t of k.shape[2] positions: explicit offset mask
-            past = k.shape[2] - t
-            mask = torch.ones(t, k.shape[2], dtype=torch.bool, device=x.device).tril(diagonal=past)
-            y = F.scaled_dot_product_attention(
-                q, k, v, attn_mask=mask, dropout_p=self.dropout if self.training else 0.0
-            )
+        if self.cross:
+            q = self._heads(self.q(x))
+            k, v = (self._heads(z) for z in self.kv(context).chunk(2, dim=-1))
         else:
-            y = F.scaled_dot_product_attention(
-                q, k, v, is_causal=is_causal, dropout_p=self.dropout if self.training else 0.0
-            )
+            q, k, v = (self._heads(z) for z in self.qkv(x).chunk(3, dim=-1))
+        if cache is not None:
+            k, v = _append(cache, k, v)
+        drop = self.dropout if self.training else 0.0
+        s = k.shape[2]
+        if causal and t > 1 and s != t:
+            # the queries are the last t of s positions: an offset causal mask
+            mask = torch.ones(t, s, dtype=torch.bool, device=x.device).tril(diagonal=s - t)
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=drop)
+        else:
+            y = F.scaled_dot_product_attention(q, k, v, is_causal=causal and t > 1, dropout_p=drop)
         return self.out(y.transpose(1, 2).reshape(b, t, c))  # (B, T, C)
+
+
+def _append(cache: dict, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Write new keys/values into the preallocated cache; views of everything so far."""
+    n, t = cache.get("n", 0), k.shape[2]
+    if "k" not in cache:
+        cap = max(cache.get("capacity", 0), t)
+        shape = (k.shape[0], k.shape[1], cap, k.shape[3])
+        cache["k"], cache["v"] = k.new_empty(shape), v.new_empty(shape)
+    if n + t > cache["k"].shape[2]:  # grow (doubling) when a caller under-estimated
+        grow = max(n + t, 2 * cache["k"].shape[2])
+        for key in ("k", "v"):
+            buf = cache[key].new_empty((*cache[key].shape[:2], grow, cache[key].shape[3]))
+            buf[:, :, :n] = cache[key][:, :, :n]
+            cache[key] = buf
+    cache["k"][:, :, n : n + t] = k
+    cache["v"][:, :, n : n + t] = v
+    cache["n"] = n + t
+    return cache["k"][:, :, : n + t], cache["v"][:, :, : n + t]
 
 
 class Block(nn.Module):
@@ -106,7 +128,7 @@ class PointCloudEncoder(nn.Module):
         self.latents = nn.Parameter(torch.randn(cfg.n_latents, cfg.width) * 0.02)
         self.ln_q = nn.LayerNorm(cfg.width)
         self.ln_kv = nn.LayerNorm(cfg.width)
-        self.cross = MultiHeadAttention(cfg.width, cfg.n_heads)
+        self.cross = MultiHeadAttention(cfg.width, cfg.n_heads, kv_dim=cfg.width)
         self.cross_mlp = nn.Sequential(
             nn.LayerNorm(cfg.width),
             nn.Linear(cfg.width, 4 * cfg.width),

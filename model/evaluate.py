@@ -215,6 +215,7 @@ METRIC_KEYS = (
     "repr_tokens_per_triangle",
     "cards_true",
     "cards_pred",
+    "tokens",
     "seconds",
 )
 

@@ -166,8 +166,11 @@ class HairTransformer(nn.Module):
 
     # ------------------------------------------------------------------ incremental decoding
 
-    def start(self, cloud: torch.Tensor, *, use_cache: bool = True):
-        """Condition + SOS through the transformer; returns (f of SOS, decoding state)."""
+    def start(self, cloud: torch.Tensor, *, use_cache: bool = True, capacity: int | None = None):
+        """Condition + SOS through the transformer; returns (f of SOS, decoding state).
+
+        ``capacity``: tokens the KV cache is sized for (default: the maximum length).
+        """
         b = cloud.shape[0]
         cond = self.encode_condition(cloud)
         kind = torch.full((b, 1), 2, dtype=torch.long, device=cloud.device)  # SOS

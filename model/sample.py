@@ -110,7 +110,7 @@ def _top_combinations(logp: list[torch.Tensor], k: int) -> np.ndarray:
     return np.stack([idx[0][ix], idx[1][iy], idx[2][iz]], axis=1)
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def generate(
     model: HairTransformer,
     clouds: torch.Tensor,
@@ -130,9 +130,9 @@ def generate(
     device = clouds.device
     b = clouds.shape[0]
     gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
-    pts_in = input_points or [c[:, :3].cpu().numpy() for c in clouds]
+    pts_in = input_points or [c[:, :3].float().cpu().numpy() for c in clouds]
     trees = [cKDTree(p) for p in pts_in]
-    f, state = model.start(clouds, use_cache=cfg.use_cache)
+    f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     cards: list[list[list[np.ndarray]]] = [[] for _ in range(b)]  # per sample, per card: levels
     current: list[list[np.ndarray]] = [[] for _ in range(b)]
     done = np.zeros(b, dtype=bool)
@@ -144,8 +144,8 @@ def generate(
     for _ in range(cfg.max_tokens - 1):
         if done.all():
             break
-        mos_p = torch.sigmoid(model.mos_head(f).squeeze(-1)).cpu().numpy()
-        eos_p = torch.sigmoid(model.eos_head(f).squeeze(-1)).cpu().numpy()
+        mos_p = torch.sigmoid(model.mos_head(f).squeeze(-1).float()).cpu().numpy()
+        eos_p = torch.sigmoid(model.eos_head(f).squeeze(-1).float()).cpu().numpy()
         px, py, pz = model.position_logits(f)
         xyz = torch.stack([_pick(lg.float(), cfg, gen) for lg in (px, py, pz)], dim=1)  # (B, 3)
         logp = [torch.log_softmax(lg.float(), dim=-1) for lg in (px, py, pz)]
@@ -243,6 +243,16 @@ def _decode(cards, tok, cfg: SampleConfig, n_tokens: int, events: dict) -> Gener
     )
 
 
+def quantize_int8(model: HairTransformer) -> HairTransformer:
+    """Dynamic int8 weights for the linear layers: sampling on a CPU is bound by reading the
+    weights once per token, so a quarter of the bytes is about twice the speed."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return torch.ao.quantization.quantize_dynamic(model, {torch.nn.Linear}, dtype=torch.qint8)
+
+
 def to_hairstyle(g: Generated, *, hairstyle_id: str = "generated", source: str = ""):
     """A :class:`pipeline.records.Hairstyle` of a generated sample (diamond cards)."""
     from pipeline.records import Hairstyle, Identity
@@ -284,9 +294,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--top-k", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-cache", action="store_true")
+    ap.add_argument("--int8", action="store_true", help="int8 linear weights (faster on a CPU)")
     ap.add_argument("--max-tokens", type=int, default=SampleConfig.max_tokens)
     args = ap.parse_args(argv)
     model, tcfg, _ = checkpoint.load(args.checkpoint)
+    if args.int8:
+        model = quantize_int8(model)
     cloud = _load_cloud(args, tcfg.model.condition.n_points)
     scfg = dataclasses.replace(
         SampleConfig(),

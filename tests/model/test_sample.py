@@ -36,7 +36,7 @@ class Scripted(HairTransformer):
         super().__init__(tiny().model)
         self.path, self.mos_at, self.eos_from = path, set(mos_at), eos_from
 
-    def start(self, cloud, *, use_cache=True):
+    def start(self, cloud, *, use_cache=True, capacity=None):
         self.t = 0
         return torch.zeros(cloud.shape[0], 1), {}
 

@@ -1,0 +1,114 @@
+"""Sampling speed: control points per second with and without the KV cache.
+
+    python -m benchmarks.sample [--tokens 300]
+
+Untrained weights (speed does not depend on them), all inference rules on, temperature
+1, one cloud; the uncached run re-encodes the whole prefix at every step, as a sampler
+without a cache must. Then seconds per hairstyle of the evaluate stage on a small build.
+For scale (issue 6): the paper's released sampler, paper config on this CPU, makes 26
+control points/s with its cache (38 ms each) and 2/s without.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import torch
+
+from benchmarks.common import parser
+from model.config import paper, tiny
+from model.network import HairTransformer
+from model.sample import SampleConfig, generate, quantize_int8
+
+
+def rate(model, cfg: SampleConfig, n_points: int) -> tuple[float, int, float]:
+    """Tokens/s after the prefill, tokens made, and the prefill's seconds (condition + SOS)."""
+    cloud = torch.randn(1, n_points, 6)
+    cloud[..., :3] *= 0.2
+    with torch.inference_mode():
+        t0 = time.perf_counter()
+        model.start(cloud, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
+        prefill = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    g = generate(model, cloud, cfg)[0]
+    sec = time.perf_counter() - t0 - prefill
+    return g.n_tokens / sec, g.n_tokens, prefill
+
+
+def main() -> None:
+    ap = parser(__doc__)
+    ap.add_argument("--tokens", type=int, default=500)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    for name, cfgf in (("tiny", tiny), ("paper", paper)):
+        cfg = cfgf().model
+        model = HairTransformer(cfg).eval()
+        # EOS held back so that every run makes the tokens asked for
+        base = SampleConfig(temperature=1.0, max_tokens=args.tokens, seed=0, eos_after_cards=10**9)
+        rate(model, dataclasses.replace(base, max_tokens=5), cfg.condition.n_points)  # warm-up
+        cached, n, prefill = rate(model, base, cfg.condition.n_points)
+        short = max(args.tokens // 5, 20)
+        uncached, m, _ = rate(
+            model,
+            dataclasses.replace(base, use_cache=False, max_tokens=short),
+            cfg.condition.n_points,
+        )
+        print(
+            f"{name:<6} cached: {cached:7.1f} tokens/s ({1000 / cached:6.2f} ms each, {n} tokens, "
+            f"prefill {prefill:.2f} s); uncached: {uncached:6.1f} tokens/s ({m} tokens); "
+            f"cache {cached / uncached:.1f}x"
+        )
+        if name == "paper":
+            q = quantize_int8(model)
+            rate(q, dataclasses.replace(base, max_tokens=5), cfg.condition.n_points)
+            q_rate, qn, _ = rate(q, base, cfg.condition.n_points)
+            print(
+                f"       int8 weights, cached: {q_rate:6.1f} tokens/s ({1000 / q_rate:.2f} ms each, {qn} tokens)"
+            )
+            print(
+                f"       vs the released sampler's 26 points/s: fp32 {cached / 26:.1f}x, int8 {q_rate / 26:.1f}x "
+                "(target 3x, <= 12 ms per point)"
+            )
+    evaluate_seconds(args.tokens)
+
+
+def evaluate_seconds(n_tokens: int) -> None:
+    """Seconds per hairstyle of the evaluate stage (tiny model, untrained, greedy)."""
+    import json
+    import shutil
+
+    from benchmarks.common import CACHE, corpus, in_process
+    from model import checkpoint
+    from model.evaluate import EvalConfig, evaluate
+    from pipeline.build import build
+    from pipeline.params import Params
+
+    params = in_process(Params()).replace(shards={"test_size": 3, "val_size": 2})
+    out = CACHE / "sample-bench-build"
+    shutil.rmtree(out, ignore_errors=True)
+    build(corpus(30), out, params)
+    ckpt = checkpoint.save(
+        CACHE / "tiny-untrained.safetensors", HairTransformer(tiny().model), tiny(), step=0
+    )
+    cfg = EvalConfig(max_hairstyles=3, sample=SampleConfig(temperature=0.0, max_tokens=n_tokens))
+    t0 = time.perf_counter()
+    m = evaluate(
+        ckpt,
+        out / "shards",
+        out / "pointclouds",
+        CACHE / "sample-bench-eval",
+        input_dir=corpus(30),
+        cfg=cfg,
+        params=params,
+    )
+    total = (time.perf_counter() - t0) / max(m["hairstyles"], 1)
+    print(
+        f"evaluate (tiny, untrained, {n_tokens} tokens max): {total:.2f} s per hairstyle in all, "
+        f"{m['seconds_per_hairstyle']:.2f} s of it generating {m['tokens']['mean']:.0f} tokens; "
+        f"metrics: {json.dumps({k: round(m[k]['mean'], 4) for k in ('chamfer', 'repr_chamfer') if k in m})}"
+    )
+
+
+if __name__ == "__main__":
+    main()
