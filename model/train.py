@@ -122,25 +122,20 @@ def train(
         ddp = torch.nn.parallel.DistributedDataParallel(
             model, device_ids=[device] if device.type == "cuda" else None
         )
-    train_ds = ShardDataset(
-        shards,
-        pointclouds,
-        split="train",
-        tokenizer=cfg.model.tokenizer,
-        n_points=cfg.model.condition.n_points,
-        seed=cfg.seed,
-        rank=rank,
-        world=world,
-    )
-    val_ds = ShardDataset(
-        shards,
-        pointclouds,
-        split="val",
-        tokenizer=cfg.model.tokenizer,
-        n_points=cfg.model.condition.n_points,
-        seed=cfg.seed + 1,
-        shuffle=False,
-    )
+
+    def dataset(split: str, seed: int, **kw) -> ShardDataset:
+        return ShardDataset(
+            shards,
+            pointclouds,
+            split=split,
+            tokenizer=cfg.model.tokenizer,
+            n_points=cfg.model.condition.n_points,
+            seed=seed,
+            **kw,
+        )
+
+    train_ds = dataset("train", cfg.seed, rank=rank, world=world)
+    val_ds = dataset("val", cfg.seed + 1, shuffle=False)
     val = []
     for b in bucketed(iter(val_ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=0):
         val.append(b)

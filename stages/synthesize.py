@@ -505,24 +505,17 @@ def _write_glb(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[
         return {"attributes": attrs, "indices": ind, "material": mat, "mode": 4}
 
     scene_nodes = [index["Root"]]
+
+    def add_mesh(name: str, verts: np.ndarray, faces: np.ndarray) -> None:
+        prim = primitive(turn(verts), faces, material(f"{name} (Instance)"))
+        doc["meshes"].append({"name": name, "primitives": [prim]})
+        nodes.append({"name": name, "mesh": len(doc["meshes"]) - 1})
+        scene_nodes.append(len(nodes) - 1)
+
     bv, bf = body
-    doc["meshes"].append(
-        {
-            "name": BODY_NAME,
-            "primitives": [primitive(turn(bv), bf, material(f"{BODY_NAME} (Instance)"))],
-        }
-    )
-    nodes.append({"name": BODY_NAME, "mesh": 0})
-    scene_nodes.append(len(nodes) - 1)
     cv, cf = cap
-    doc["meshes"].append(
-        {
-            "name": HAIRBACK_NAME,
-            "primitives": [primitive(turn(cv), cf, material(f"{HAIRBACK_NAME} (Instance)"))],
-        }
-    )
-    nodes.append({"name": HAIRBACK_NAME, "mesh": 1})
-    scene_nodes.append(len(nodes) - 1)
+    add_mesh(BODY_NAME, bv, bf)
+    add_mesh(HAIRBACK_NAME, cv, cf)
 
     if hair_parts:
         head_joint = index["J_Bip_C_Head"]

@@ -137,27 +137,104 @@ def _oracle_layers(n, edges, sources):
     return layer
 
 
-def test_ring_walk_matches_a_plain_bfs(corpus):
-    """The vectorized walk gives each ring as the plain BFS layers from the same end."""
-    from stages.split import face_edges
+def _oracle_card(verts, faces, watertight, min_rings=3):
+    """One component, plain Python: the DESIGN 3.5 rules one vertex at a time.
 
+    Returns (cause, ring centres from the end the walk starts at).
+    """
+    nbrs = {}
+    for f in faces:
+        for a, b in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
+            nbrs.setdefault(a, set()).add(b)
+            nbrs.setdefault(b, set()).add(a)
+    if not watertight:
+        return "open", None
+    ends = {v for v, n in nbrs.items() if len(n) != 6}
+    if len(ends) == len(nbrs):
+        return "too_short", None
+    regions, seen = [], set()
+    for v in sorted(ends):
+        if v in seen:
+            continue
+        region, queue = set(), deque([v])
+        seen.add(v)
+        while queue:
+            u = queue.popleft()
+            region.add(u)
+            for w in nbrs[u]:
+                if w in ends and w not in seen:
+                    seen.add(w)
+                    queue.append(w)
+        regions.append(region)
+    if len(regions) != 2:
+        return "bad_ends", None
+
+    def apex_of(region):
+        for v in region:
+            if nbrs[v] == region - {v}:
+                return v
+        return None
+
+    first, second = sorted(regions, key=min)
+    apex_a, apex_b = apex_of(first), apex_of(second)
+    sources = [apex_a] if apex_a is not None else sorted(first)
+    layers = _oracle_layers(max(nbrs) + 1, [(a, b) for a in nbrs for b in nbrs[a]], sources)
+    by_layer = {}
+    for v in nbrs:
+        by_layer.setdefault(layers[v], []).append(v)
+    top = max(by_layer)
+    rings = [by_layer[i] for i in range(top + 1)]
+    lo = 1 if apex_a is not None else 0
+    hi = top - 1 if apex_b is not None else top
+    tail = set(rings[hi]) | (set(rings[top]) if apex_b is not None else set())
+    head = set(rings[0]) | (set(rings[1]) if apex_a is not None else set())
+    if head != first or tail != second or hi <= lo:
+        return "bad_ends", None
+    k = len(rings[lo])
+    if k not in (3, 4) or any(len(r) != k for r in rings[lo : hi + 1]):
+        return "irregular_ring", None
+    for i in range(top):
+        band = [f for f in faces if {layers[v] for v in f} == {i, i + 1}]
+        want = k if (i == 0 and apex_a is not None) or (i == hi and apex_b is not None) else 2 * k
+        if len(band) != want:
+            return "bad_band", None
+    if hi - lo + 1 < min_rings:
+        return "too_short", None
+    centres = [np.mean([verts[v] for v in r], axis=0) for r in rings]
+    return "valid", np.array(centres)
+
+
+def test_vectorized_walk_equals_the_loop_oracle(corpus, real_vroid):
+    """Every component of a clean, a defective and a real character: same cause, same rings."""
     p = Params()
-    mesh = extract_file(corpus / "vroid_00001.vrm", "x", p.extract)
-    comps = split_components(merge_mesh(mesh, p.merge))
-    res = analyze_cards(
-        comps.vertices, comps.faces, comps.face_component, comps.component_watertight
-    )
-    edges, _ = face_edges(comps.faces)
-    vcomp = np.zeros(len(comps.vertices), int)
-    vcomp[comps.faces.ravel()] = np.repeat(comps.face_component, 3)
-    first = int(np.nonzero(vcomp == 0)[0][0])
-    # the first card: its first point is the centre of the BFS layer 0 (or an apex)
-    start = res["points"][0]
-    src = [i for i in np.nonzero(vcomp == 0)[0] if np.linalg.norm(comps.vertices[i] - start) < 0.05]
-    assert first >= 0 and src
-    layers = _oracle_layers(len(comps.vertices), edges.tolist(), src[:1])
-    n0 = res["card_length"][0]
-    assert max(layers[i] for i in np.nonzero(vcomp == 0)[0]) >= n0 - 2
+    files = [
+        corpus / "vroid_00001.vrm",
+        real_vroid / "hair_HairSample_Male.vrm",
+        real_vroid / "hair_Vita.vrm",
+    ]
+    files += [
+        f
+        for f in sorted(corpus.glob("*.vrm"))
+        if "low_recall" in f.with_suffix(".truth.json").read_text()
+    ][:1]
+    names = ("valid", *(c.value for c in CARD_CAUSES))
+    for path in files:
+        comps = split_components(merge_mesh(extract_file(path, path.name, p.extract), p.merge))
+        res = analyze_cards(
+            comps.vertices, comps.faces, comps.face_component, comps.component_watertight
+        )
+        offsets = np.concatenate([[0], np.cumsum(res["card_length"])])
+        valid_seen = 0
+        for c in range(len(comps.component_watertight)):
+            faces = comps.faces[comps.face_component == c].tolist()
+            cause, centres = _oracle_card(
+                comps.vertices, faces, bool(comps.component_watertight[c])
+            )
+            assert names[res["cause"][c]] == cause, (path.name, c)
+            if cause == "valid":
+                got = res["points"][offsets[valid_seen] : offsets[valid_seen + 1]]
+                np.testing.assert_allclose(got, centres, atol=1e-12)
+                valid_seen += 1
 
 
 @pytest.fixture(scope="module")
