@@ -38,7 +38,12 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-pointclouds", action="store_true")
     args = ap.parse_args()
-    root = corpus(args.n)
+    # generated in a child process: this process (and its workers) start small
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+        root = pool.submit(corpus, args.n).result()
     params = Params()
     out = CACHE / f"build-n{args.n}"
     shutil.rmtree(out, ignore_errors=True)
