@@ -31,6 +31,12 @@ COMPONENT_DTYPES = {
 }
 TYPE_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 MODE_TRIANGLES = 4
+#: required extensions that do not change how positions and indices are stored
+SUPPORTED_REQUIRED = {
+    "KHR_materials_unlit",
+    "KHR_texture_transform",
+    "KHR_materials_emissive_strength",
+}
 #: the largest JSON chunk we parse
 MAX_JSON_BYTES = 64 * 1024 * 1024
 
@@ -138,6 +144,10 @@ def load_document(path: str | Path, data: bytes | None = None) -> Document:
         doc, binary = _parse_json(data, path), None
     else:
         raise _unreadable(f"{path.name}: neither a GLB container nor glTF JSON")
+    required = doc.get("extensionsRequired") or []
+    unsupported = sorted(set(required) - SUPPORTED_REQUIRED) if isinstance(required, list) else []
+    if unsupported:
+        raise _unreadable(f"{path.name}: requires unsupported glTF extensions {unsupported}")
     buffers: list[bytes | None] = []
     specs = doc.get("buffers", [])
     if not isinstance(specs, list):

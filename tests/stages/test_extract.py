@@ -138,6 +138,15 @@ def test_geometry_defects(tmp_path, case, reason):
     assert isinstance(out, Rejected) and out.reason == reason, (case, out)
 
 
+def test_compressed_geometry_is_unreadable_with_a_reason(tmp_path):
+    w, doc = _tiny_gltf(TRI, [0, 1, 2])
+    doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
+    path = tmp_path / "draco.glb"
+    path.write_bytes(w.finish(doc))
+    out = extract_file(path, path.name, P)
+    assert isinstance(out, Rejected) and out.reason == "unreadable" and "draco" in out.message
+
+
 def test_vertex_cap_and_oversized_accessors_are_rejected_before_reading(tmp_path):
     w, doc = _tiny_gltf(TRI, [0, 1, 2])
     path = tmp_path / "cap.glb"
