@@ -14,10 +14,9 @@ import resource
 import shutil
 import time
 
-from dask.distributed import Client, LocalCluster
-
 from benchmarks.common import CACHE, corpus, in_process, parser
 from pipeline.build import build
+from pipeline.executor import dask_client
 from pipeline.params import Params
 
 
@@ -47,15 +46,11 @@ def main() -> None:
     params = Params()
     out = CACHE / f"build-n{args.n}"
     shutil.rmtree(out, ignore_errors=True)
-    with (
-        LocalCluster(
-            n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    # the same LocalCluster the stages start (pipeline.executor), kept for the whole build
+    with dask_client(dataclasses.replace(params.execution, workers=args.workers)) as client:
         p = dataclasses.replace(
             params,
-            execution=dataclasses.replace(params.execution, scheduler=cluster.scheduler_address),
+            execution=dataclasses.replace(params.execution, scheduler=client.scheduler.address),
         )
         t0 = time.perf_counter()
         metrics = build(root, out, p, pointclouds=not args.no_pointclouds)

@@ -18,6 +18,14 @@ from pipeline.params import ExecutionParams
 log = logging.getLogger(__name__)
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
+#: Workers of our own LocalCluster: Dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB hands
+#: every freed array back to the OS, and the geometry stages allocate many medium arrays
+#: per hairstyle; measured 1.3x slower per task than in-process. A 256 MiB threshold
+#: (bounded, still far under a worker's budget) and no statistical profiler thread.
+LOCAL_WORKER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 256 * 2**20,
+    "distributed.worker.profile.enabled": False,
+}
 
 
 def resolve_scheduler(execution: ExecutionParams) -> str | None:
@@ -37,8 +45,11 @@ def dask_client(execution: ExecutionParams):
         with Client(address) as client:
             yield client
         return
+    import dask
+
     n = execution.workers or os.cpu_count() or 1
     with (
+        dask.config.set(LOCAL_WORKER_CONFIG),
         LocalCluster(
             n_workers=n,
             threads_per_worker=1,
