@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_banded
+from scipy.linalg import solveh_banded
 
 #: smoothness weight of the normal solve (paper, supplementary C)
 NORMAL_SMOOTHNESS = 1.0
@@ -165,36 +165,29 @@ def solve_normals(
 
     unknown = ~first
     if unknown.any():
-        uidx = np.full(p, -1, dtype=np.int64)
-        uidx[unknown] = np.arange(unknown.sum())
-        q = int(unknown.sum())
+        idx = np.nonzero(unknown)[0]  # points solved for, in order
+        q = len(idx)
         lam = float(smoothness)
-        # diagonal blocks D_i + 2 lambda I
-        rows_b = (3 * uidx[unknown])[:, None, None] + np.arange(3)[None, :, None]
-        cols_b = (3 * uidx[unknown])[:, None, None] + np.arange(3)[None, None, :]
-        vals_b = dmat[unknown] + 2.0 * lam * np.eye(3)[None]
-        rows = [np.broadcast_to(rows_b, vals_b.shape).ravel()]
-        cols = [np.broadcast_to(cols_b, vals_b.shape).ravel()]
-        vals = [vals_b.ravel()]
-        # off-diagonal -lambda I between consecutive unknowns of one card
-        i = np.nonzero(~last[:-1] & unknown[:-1])[0]  # i and i+1 both unknown
-        for a, b in ((i, i + 1), (i + 1, i)):
-            rr = 3 * uidx[a][:, None] + np.arange(3)[None, :]
-            cc = 3 * uidx[b][:, None] + np.arange(3)[None, :]
-            rows.append(rr.ravel())
-            cols.append(cc.ravel())
-            vals.append(np.full(rr.size, -lam))
-        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        # the system is banded (3x3 blocks, one block off the diagonal): 5 bands each side
-        band = 5
-        ab = np.zeros((2 * band + 1, 3 * q))
-        ab[band + rows - cols, cols] = vals
+        # A is symmetric positive definite (PSD D_i plus lambda times a positive definite
+        # path Laplacian) and banded: 3x3 blocks on the diagonal, -lambda I one block off.
+        # Upper band storage for a banded Cholesky solve, ab[5 + i - j, j] = A[i, j]:
+        #   row 5: block diagonals; rows 4, 3: the blocks' upper off-diagonals;
+        #   row 2: -lambda between the same coordinate of consecutive points of one card.
+        d = dmat[idx]  # (q, 3, 3)
+        ab = np.zeros((6, 3 * q))
+        ab[5] = (np.diagonal(d, axis1=1, axis2=2) + 2.0 * lam).ravel()
+        ab[4, 1::3] = d[:, 0, 1]
+        ab[4, 2::3] = d[:, 1, 2]
+        ab[3, 2::3] = d[:, 0, 2]
+        linked = np.diff(idx) == 1  # consecutive unknowns that are neighbours on a card
+        ab[2, 3:] = np.repeat(np.where(linked, -lam, 0.0), 3)
         # right-hand side: the fixed first normal couples into the second point
+        uidx = np.full(p, -1, dtype=np.int64)
+        uidx[idx] = np.arange(q)
         rhs = np.zeros((q, 3))
         second = np.nonzero(first[:-1] & ~last[:-1])[0] + 1
         rhs[uidx[second]] = lam * normals[second - 1]
-        sol = solve_banded((band, band), ab, rhs.ravel(), check_finite=False).reshape(q, 3)
-        normals[unknown] = sol
+        normals[idx] = solveh_banded(ab, rhs.ravel(), check_finite=False).reshape(q, 3)
     return _normalize(normals)
 
 

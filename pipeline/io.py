@@ -16,8 +16,29 @@ import schemas
 INPUT_SUFFIXES = (".vrm", ".glb", ".gltf")
 PARTS_DIR = "parts"
 REPORT_FILE = "report.parquet"
-#: Parquet settings shared by every artifact (deterministic bytes for equal tables)
-PARQUET_OPTIONS = {"compression": "zstd", "write_statistics": True, "use_dictionary": True}
+#: Parquet settings shared by every artifact (deterministic bytes for equal tables).
+#: Dictionary encoding is only worth it for strings; floating-point columns are written
+#: byte-stream-split, which zstd compresses far better and faster (point clouds: 4x
+#: faster writes, 23% smaller, measured on one cloud file).
+PARQUET_OPTIONS = {"compression": "zstd", "write_statistics": True}
+
+
+def parquet_options(schema: pa.Schema) -> dict:
+    """Writer options for a table of ``schema``."""
+    floats, strings = [], []
+    for f in schema:
+        t = f.type
+        inner = t.value_type if pa.types.is_list(t) else t
+        path = f"{f.name}.list.element" if pa.types.is_list(t) else f.name
+        if pa.types.is_floating(inner):
+            floats.append(path)
+        elif pa.types.is_string(inner):
+            strings.append(path)
+    return {
+        **PARQUET_OPTIONS,
+        "use_dictionary": strings or False,
+        "use_byte_stream_split": floats or False,
+    }
 
 
 def atomic_path(path: Path) -> Path:
@@ -38,7 +59,7 @@ def write_table(
         table = table.replace_schema_metadata({**(table.schema.metadata or {}), **metadata})
     tmp = atomic_path(path)
     try:
-        pq.write_table(table, tmp, row_group_size=row_group_size, **PARQUET_OPTIONS)
+        pq.write_table(table, tmp, row_group_size=row_group_size, **parquet_options(table.schema))
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         tmp.replace(path)

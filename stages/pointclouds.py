@@ -86,14 +86,16 @@ def cloud_part(task: CloudTask) -> int:
     """Point clouds of some row groups of one shard, written in small batches."""
     import pyarrow.parquet as pq
 
-    from pipeline.io import PARQUET_OPTIONS, atomic_path
+    from pipeline.io import atomic_path, parquet_options
 
     src = schemas.open_parquet(task.src, schemas.HAIRSTYLE_SCHEMA)
     out = Path(task.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = atomic_path(out)
     n = 0
-    with pq.ParquetWriter(tmp, schemas.POINTCLOUD_SCHEMA, **PARQUET_OPTIONS) as writer:
+    with pq.ParquetWriter(
+        tmp, schemas.POINTCLOUD_SCHEMA, **parquet_options(schemas.POINTCLOUD_SCHEMA)
+    ) as writer:
         for g in task.row_groups:
             group = schemas.read_row_group(src, g, schemas.HAIRSTYLE_SCHEMA, where=task.src)
             rows = rec.hairstyles_from_table(group.cast(schemas.HAIRSTYLE_SCHEMA))

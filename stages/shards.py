@@ -25,8 +25,8 @@ import pyarrow.parquet as pq
 import schemas
 from pipeline import records as rec
 from pipeline.io import (
-    PARQUET_OPTIONS,
     atomic_path,
+    parquet_options,
     read_report,
     stage_parts,
     write_json,
@@ -103,7 +103,7 @@ class ShardWriter:
     def _open(self) -> None:
         path = self.dir / f"shard-{self.index:05d}.parquet"
         self.tmp = atomic_path(path)
-        self.writer = pq.ParquetWriter(self.tmp, self.schema, **PARQUET_OPTIONS)
+        self.writer = pq.ParquetWriter(self.tmp, self.schema, **parquet_options(self.schema))
         self.paths.append(path)
 
     def _close(self) -> None:
