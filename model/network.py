@@ -52,8 +52,6 @@ class HairTransformer(nn.Module):
         n_cond = cfg.condition.n_latents
         self.pos_embed = nn.Embedding(n_cond + cfg.tokenizer.max_length, cfg.d_model)
         self.condition = PointCloudEncoder(cfg.condition)
-        if cfg.condition.pretrained:
-            load_pretrained(self.condition, cfg.condition.pretrained)
         self.cond_proj = nn.Linear(cfg.condition.width, cfg.d_model)
         self.blocks = nn.ModuleList(
             Block(cfg.d_model, cfg.n_heads, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.n_layers)
@@ -67,6 +65,8 @@ class HairTransformer(nn.Module):
         self.mos_head = nn.Linear(cfg.d_model, 1)
         self.eos_head = nn.Linear(cfg.d_model, 1)
         self.apply(self._init)
+        if cfg.condition.pretrained:  # after the initialization, which would overwrite it
+            load_pretrained(self.condition, cfg.condition.pretrained)
 
     @staticmethod
     def _init(m: nn.Module) -> None:

@@ -100,3 +100,35 @@ def test_paper_config_size():
     blocks = sum(parameter_count(b) for b in model.blocks)
     assert 40e6 < blocks < 45e6  # 6 layers x 768 hidden
     assert n > blocks
+
+
+def test_pretrained_encoder_weights_load_from_a_local_file(tmp_path):
+    import dataclasses
+
+    import pytest
+    from safetensors.torch import save_file
+
+    src = _model(seed=9)
+    path = tmp_path / "encoder.safetensors"
+    save_file({k: v.contiguous() for k, v in src.condition.state_dict().items()}, str(path))
+    cfg = tiny().model
+    cfg = dataclasses.replace(
+        cfg, condition=dataclasses.replace(cfg.condition, pretrained=str(path))
+    )
+    torch.manual_seed(1)
+    model = HairTransformer(cfg)
+    for k, v in src.condition.state_dict().items():
+        torch.testing.assert_close(model.condition.state_dict()[k], v)
+    save_file({"latents": torch.zeros(3, 3)}, str(tmp_path / "bad.safetensors"))
+    bad = dataclasses.replace(
+        cfg,
+        condition=dataclasses.replace(cfg.condition, pretrained=str(tmp_path / "bad.safetensors")),
+    )
+    with pytest.raises((ValueError, RuntimeError)):
+        HairTransformer(bad)
+    missing = dataclasses.replace(
+        cfg,
+        condition=dataclasses.replace(cfg.condition, pretrained=str(tmp_path / "no.safetensors")),
+    )
+    with pytest.raises(FileNotFoundError):
+        HairTransformer(missing)
