@@ -264,7 +264,8 @@ def read_accessor(doc: Document, index: int) -> np.ndarray:
     return out
 
 
-def _node_local(node: dict) -> np.ndarray:
+def node_matrix(node: dict) -> np.ndarray:
+    """A node's local 4x4 matrix from ``matrix`` or translation/rotation/scale."""
     if "matrix" in node:
         m = np.asarray(node["matrix"], dtype=np.float64)
         if m.shape != (16,):
@@ -308,7 +309,7 @@ def world_matrices(doc: Document) -> dict[int, np.ndarray]:
         if idx in out:
             raise _unreadable(f"{doc.path.name}: node {idx} appears twice in the scene graph")
         node = _get(nodes, idx, "node", doc)
-        world = parent @ _node_local(node)
+        world = parent @ node_matrix(node)
         out[idx] = world
         stack.extend((c, world) for c in node.get("children", []))
     return out

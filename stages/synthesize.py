@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline import cards as cardmesh
-from pipeline.gltf import GlbWriter
+from pipeline.gltf import GlbWriter, node_matrix
 from pipeline.params import GatesParams, Params, SynthesizeParams
 
 log = logging.getLogger(__name__)
@@ -538,7 +538,7 @@ def _write_glb(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[
             # an unskinned node transform that extract must apply
             hair_node["translation"] = [0.0, float(1.2 * scale), 0.0]
             hair_node["rotation"] = [0.0, float(np.sin(0.1)), 0.0, float(np.cos(0.1))]
-            to_local = np.linalg.inv(_trs_matrix(hair_node))
+            to_local = np.linalg.inv(node_matrix(hair_node))
         prims = []
         for mat_name, (verts, faces, uv) in hair_parts:
             world = turn(verts)
@@ -593,21 +593,6 @@ def _write_glb(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[
 def _translation(t: np.ndarray) -> np.ndarray:
     m = np.eye(4)
     m[:3, 3] = t
-    return m
-
-
-def _trs_matrix(node: dict) -> np.ndarray:
-    x, y, z, w = node["rotation"]
-    r = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    m = np.eye(4)
-    m[:3, :3] = r
-    m[:3, 3] = node["translation"]
     return m
 
 
