@@ -30,7 +30,7 @@ from pipeline.stage import apply_chain
 from stages.extract import extract_file
 from stages.merge import merge_mesh
 from stages.split import split_components
-from stages.units import analyze_cards
+from stages.units import valid_card_faces
 
 N_SURFACE = 20_000
 
@@ -38,11 +38,7 @@ N_SURFACE = 20_000
 def valid_card_mesh(mesh, p: Params):
     """Vertices and faces of the original valid cards (after merge and split)."""
     comps = split_components(merge_mesh(mesh, p.merge))
-    res = analyze_cards(
-        comps.vertices, comps.faces, comps.face_component, comps.component_watertight
-    )
-    keep = (res["cause"] == 0)[comps.face_component]
-    return comps.vertices, comps.faces[keep]
+    return comps.vertices, valid_card_faces(comps, min_rings=p.units.min_rings)
 
 
 def chamfer(va, fa, vb, fb, seed: int) -> float:

@@ -70,7 +70,7 @@ def original_mesh(source: Path, params):
     from stages.extract import extract_file
     from stages.merge import merge_mesh
     from stages.split import split_components
-    from stages.units import analyze_cards
+    from stages.units import valid_card_faces
 
     if not source.exists():
         return None
@@ -78,11 +78,11 @@ def original_mesh(source: Path, params):
     if not hasattr(mesh, "faces"):
         return None
     comps = split_components(merge_mesh(mesh, params.merge))
-    res = analyze_cards(
-        comps.vertices, comps.faces, comps.face_component, comps.component_watertight
+    return (
+        comps.vertices,
+        valid_card_faces(comps, min_rings=params.units.min_rings),
+        len(mesh.faces),
     )
-    keep = (res["cause"] == 0)[comps.face_component]
-    return comps.vertices, comps.faces[keep], len(mesh.faces)
 
 
 def quantized(h: rec.Hairstyle, tok) -> rec.Hairstyle:

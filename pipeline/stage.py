@@ -9,6 +9,7 @@ Either way the report rows of rejected files travel with the artifact
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ class StageSpec:
     fn: Callable  # (record, section params) -> record | Rejected
 
 
+@functools.cache
 def _specs() -> dict[str, StageSpec]:
     from stages.gates import gate_cards
     from stages.merge import merge_mesh

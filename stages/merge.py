@@ -50,6 +50,17 @@ def close_pairs(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
 
 
+def rank_by_first(labels: np.ndarray) -> np.ndarray:
+    """Relabel so that labels are numbered in order of their first occurrence.
+
+    Worked values: [5, 5, 2, 7, 2] -> [0, 0, 1, 2, 1].
+    """
+    _, first = np.unique(labels, return_index=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    return rank[labels]
+
+
 def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     """Label of each vertex's cluster, labels ordered by each cluster's first vertex.
 
@@ -69,11 +80,7 @@ def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     pairs = close_pairs(vertices, tolerance)
     graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
-    # relabel by first occurrence so the output order follows the input order
-    _, first = np.unique(labels, return_index=True)
-    rank = np.empty(len(first), dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
-    return rank[labels]
+    return rank_by_first(labels)  # the output order follows the input order
 
 
 def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> np.ndarray:

@@ -33,7 +33,7 @@ from pipeline.io import (
     write_report,
 )
 from pipeline.params import Params, ShardsParams
-from pipeline.records import Hairstyle, report_row
+from pipeline.records import report_row
 from schemas import META_PARAMS_HASH, Reason, Status
 
 log = logging.getLogger(__name__)
@@ -43,13 +43,8 @@ SHARDS_DIR = "shards"
 SPLITS = ("train", "val", "test")
 
 
-def geometry_hash(h: Hairstyle, quantum: float) -> str:
-    """sha256 of the card lengths and the control points quantized to ``quantum``."""
-    values = np.column_stack([h.points, h.width, h.thickness])
-    return _hash_rows(np.asarray(h.card_length, dtype=np.int64), values, quantum)
-
-
 def _hash_rows(card_length: np.ndarray, values: np.ndarray, quantum: float) -> str:
+    """sha256 of the card lengths and the (p, 5) control points quantized to ``quantum``."""
     q = np.round(values / quantum).astype(np.int64)
     digest = hashlib.sha256()
     digest.update(card_length.astype(np.int64).tobytes())
@@ -61,7 +56,7 @@ HASH_COLUMNS = ["x", "y", "z", "width", "thickness"]
 
 
 def table_hashes(table: pa.Table, quantum: float) -> list[str]:
-    """:func:`geometry_hash` of every row of a hairstyle table, from its columns."""
+    """The geometry hash (:func:`_hash_rows`) of every row of a hairstyle table."""
     cols = [table.column(c).combine_chunks() for c in HASH_COLUMNS]
     offsets = cols[0].offsets.to_numpy()
     values = np.stack([c.values.to_numpy().astype(np.float64) for c in cols], axis=1)  # (p, 5)

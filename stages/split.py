@@ -13,6 +13,7 @@ from scipy.sparse.csgraph import connected_components
 
 from pipeline.params import SplitParams
 from pipeline.records import Components, HairMesh, with_stats
+from stages.merge import rank_by_first
 
 STAGE = "split"
 
@@ -53,16 +54,13 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     rows = np.repeat(np.arange(m), 3)
     graph = sp.coo_matrix((np.ones(3 * m), (rows, m + face_edge.ravel())), shape=(m + e, m + e))
     _, labels = connected_components(graph, directed=False)
-    face_label = labels[:m]
-    _, first = np.unique(face_label, return_index=True)
-    rank = np.empty(len(first), dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
-    comp = rank[face_label]
+    comp = rank_by_first(labels[:m])
+    n_comp = int(comp.max()) + 1
     # watertight: every edge used by exactly two faces (all of them in the same component)
     uses = np.bincount(face_edge.ravel(), minlength=e)
     edge_comp = np.empty(e, dtype=np.int64)
     edge_comp[face_edge.ravel()] = np.repeat(comp, 3)
-    bad = np.bincount(edge_comp[uses != 2], minlength=len(first))
+    bad = np.bincount(edge_comp[uses != 2], minlength=n_comp)
     return comp, bad == 0
 
 

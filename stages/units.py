@@ -33,14 +33,6 @@ INTERIOR_DEGREE = 6
 CAUSE_CODE = {c: i + 1 for i, c in enumerate(CARD_CAUSES)}
 
 
-def _first_rank(labels: np.ndarray) -> np.ndarray:
-    """Relabel so labels are numbered by their first occurrence."""
-    _, first = np.unique(labels, return_index=True)
-    rank = np.empty(len(first), dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
-    return rank[labels]
-
-
 def ring_measures(ring_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre and the two axes of rings of k = 4 or k = 3 vertices (any vertex order).
 
@@ -312,6 +304,18 @@ def _measure(vertices, vcomp, layer, valid, k, is_apex, cause) -> dict:
         "axis_a": np.concatenate(ax_a)[order],
         "axis_b": np.concatenate(ax_b)[order],
     }
+
+
+def valid_card_faces(comps: Components, *, min_rings: int = 3) -> np.ndarray:
+    """The faces of ``comps`` that belong to valid cards, (f, 3) int64."""
+    res = analyze_cards(
+        comps.vertices,
+        comps.faces,
+        comps.face_component,
+        comps.component_watertight,
+        min_rings=min_rings,
+    )
+    return comps.faces[(res["cause"] == 0)[comps.face_component]]
 
 
 def find_units(comps: Components, p: UnitsParams) -> Cards:
