@@ -1,218 +1,325 @@
-# The AnimeHair data path: one stage per step (DESIGN section 3). Paths come from params.yaml.
+# The AnimeHair data path: one stage per step (DESIGN section 3). Paths come from params.yaml;
+# each stage's deps are every project module its command imports (tests/test_dvc_deps.py).
 stages:
   synthesize:
     cmd: python -m stages.synthesize
     deps:
-      - stages/synthesize.py
-      - pipeline/cards.py
-      - pipeline/gltf.py
+    - pipeline/arrays.py
+    - pipeline/cards.py
+    - pipeline/frames.py
+    - pipeline/glb.py
+    - pipeline/gltf.py
+    - pipeline/params.py
+    - pipeline/shapes.py
+    - schemas/__init__.py
+    - stages/synthesize/
     params:
-      - input.dir
-      - synthesize
+    - input.dir
+    - synthesize.n
+    - synthesize.seed
+    - synthesize.share_vrm0
+    - synthesize.share_skinned
+    - synthesize.share_minor_defects
+    - synthesize.share_low_recall
+    - synthesize.share_outlier
+    - synthesize.share_too_many_points
+    - synthesize.share_truncated
+    - synthesize.share_random_bytes
+    - synthesize.share_no_hair
+    - synthesize.share_nan
+    - synthesize.share_duplicate
     outs:
-      - ${synthesize.out}
-
+    - ${synthesize.out}
   extract:
     cmd: python -m stages.extract
     deps:
-      - stages/extract.py
-      - pipeline/gltf.py
-      - pipeline/stage.py
-      - pipeline/records.py
-      - schemas/__init__.py
-      - ${input.dir}
+    - pipeline/executor.py
+    - pipeline/gltf.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/runner.py
+    - schemas/__init__.py
+    - stages/extract.py
+    - ${input.dir}
     params:
-      - extract
-      - execution
+    - extract.include
+    - extract.exclude
+    - extract.max_vertices
+    - extract.partition_size
     outs:
-      - ${extract.out}
-
+    - ${extract.out}
   merge:
     cmd: python -m stages.merge
     deps:
-      - stages/merge.py
-      - pipeline/stage.py
-      - ${extract.out}
+    - pipeline/arrays.py
+    - pipeline/executor.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/runner.py
+    - schemas/__init__.py
+    - stages/merge.py
+    - ${extract.out}
     params:
-      - merge
+    - merge.tolerance
+    - merge.min_face_area
     outs:
-      - ${merge.out}
-
+    - ${merge.out}
   split:
     cmd: python -m stages.split
     deps:
-      - stages/split.py
-      - pipeline/stage.py
-      - ${merge.out}
-    params:
-      - split
+    - pipeline/arrays.py
+    - pipeline/executor.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/runner.py
+    - schemas/__init__.py
+    - stages/split.py
+    - ${merge.out}
     outs:
-      - ${split.out}
-
+    - ${split.out}
   units:
     cmd: python -m stages.units
     deps:
-      - stages/units.py
-      - pipeline/stage.py
-      - ${split.out}
+    - pipeline/executor.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/runner.py
+    - schemas/__init__.py
+    - stages/units.py
+    - ${split.out}
     params:
-      - units
+    - units.min_rings
     outs:
-      - ${units.out}
-
+    - ${units.out}
   gates:
     cmd: python -m stages.gates
     deps:
-      - stages/gates.py
-      - pipeline/stage.py
-      - ${units.out}
+    - pipeline/arrays.py
+    - pipeline/executor.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/runner.py
+    - pipeline/shapes.py
+    - schemas/__init__.py
+    - stages/gates.py
+    - ${units.out}
     params:
-      - gates
+    - gates.min_recall
+    - gates.max_width_thickness
+    - gates.max_points
     outs:
-      - ${gates.out}
-
+    - ${gates.out}
   standardize:
     cmd: python -m stages.standardize
     deps:
-      - stages/standardize.py
-      - pipeline/stage.py
-      - ${gates.out}
-    params:
-      - standardize
+    - pipeline/arrays.py
+    - pipeline/executor.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/runner.py
+    - pipeline/shapes.py
+    - schemas/__init__.py
+    - stages/standardize.py
+    - ${gates.out}
     outs:
-      - ${standardize.out}
-
+    - ${standardize.out}
   parameterize:
     cmd: python -m stages.parameterize
     deps:
-      - stages/parameterize.py
-      - pipeline/cards.py
-      - pipeline/stage.py
-      - ${standardize.out}
+    - pipeline/arrays.py
+    - pipeline/executor.py
+    - pipeline/frames.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/runner.py
+    - pipeline/shapes.py
+    - schemas/__init__.py
+    - stages/parameterize.py
+    - ${standardize.out}
     params:
-      - parameterize
+    - parameterize.anchor_percentile
     outs:
-      - ${parameterize.out}
-
+    - ${parameterize.out}
   shards:
     cmd: python -m stages.shards
     deps:
-      - stages/shards.py
-      - pipeline/records.py
-      - ${parameterize.out}
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - schemas/__init__.py
+    - stages/shards.py
+    - ${parameterize.out}
     params:
-      - shards
+    - extract.include
+    - extract.exclude
+    - extract.max_vertices
+    - extract.partition_size
+    - merge.tolerance
+    - merge.min_face_area
+    - units.min_rings
+    - gates.min_recall
+    - gates.max_width_thickness
+    - gates.max_points
+    - parameterize.anchor_percentile
+    - shards.hairstyles_per_shard
+    - shards.row_group_size
+    - shards.test_size
+    - shards.val_size
+    - shards.hash_quantum
     outs:
-      - ${shards.out}
+    - ${shards.out}
     metrics:
-      - metrics/shards.json:
-          cache: false
-
+    - ${shards.metrics}:
+        cache: false
   pointclouds:
     cmd: python -m stages.pointclouds
     deps:
-      - stages/pointclouds.py
-      - pipeline/cards.py
-      - ${shards.out}
+    - pipeline/arrays.py
+    - pipeline/cards.py
+    - pipeline/executor.py
+    - pipeline/frames.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - pipeline/surface.py
+    - schemas/__init__.py
+    - stages/pointclouds.py
+    - ${shards.out}
     params:
-      - pointclouds
+    - pointclouds.n_points
+    - pointclouds.seed
     outs:
-      - ${pointclouds.out}
-
+    - ${pointclouds.out}
   stats:
     cmd: python -m stages.stats
     deps:
-      - stages/stats.py
-      - ${shards.out}
-    params:
-      - stats
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - schemas/__init__.py
+    - stages/stats.py
+    - ${shards.out}
     outs:
-      - ${stats.out}:
-          cache: false
+    - ${stats.out}:
+        cache: false
     metrics:
-      - metrics/stats.json:
-          cache: false
-
+    - ${stats.metrics}:
+        cache: false
   train:
     cmd: python -m stages.train
     deps:
-      - stages/train.py
-      - model/
-      - ${shards.out}
-      - ${pointclouds.out}
+    - model/
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/records.py
+    - schemas/__init__.py
+    - stages/train.py
+    - ${shards.out}
+    - ${pointclouds.out}
     params:
-      - train
+    - train.config
+    - train.max_steps
     outs:
-      - ${train.out}
+    - ${train.out}
     metrics:
-      - ${train.live}/metrics.json:
-          cache: false
+    - ${train.live}/metrics.json:
+        cache: false
     plots:
-      - ${train.live}/plots/metrics:
-          cache: false
-          x: step
-
+    - ${train.live}/plots/metrics:
+        cache: false
+        x: step
   evaluate:
     cmd: python -m stages.evaluate
     deps:
-      - stages/evaluate.py
-      - model/
-      - ${train.out}
-      - ${shards.out}
-      - ${pointclouds.out}
+    - model/
+    - pipeline/arrays.py
+    - pipeline/cards.py
+    - pipeline/export.py
+    - pipeline/frames.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/readers.py
+    - pipeline/records.py
+    - pipeline/render.py
+    - pipeline/shapes.py
+    - pipeline/surface.py
+    - schemas/__init__.py
+    - stages/evaluate.py
+    - ${train.out}
+    - ${shards.out}
+    - ${pointclouds.out}
     params:
-      - evaluate
+    - evaluate.max_hairstyles
+    - evaluate.max_tokens
+    - evaluate.temperature
+    - evaluate.seed
     outs:
-      - ${evaluate.out}
+    - ${evaluate.out}
     metrics:
-      - metrics/evaluate.json:
-          cache: false
-
+    - ${evaluate.metrics}:
+        cache: false
 plots:
-  - plots/stats/histograms.png
-  - data/evaluate/contact_sheet.png
-  - hist_x:
-      y:
-        plots/stats/hist_x.csv: count
-      x: bin
-      title: control point x
-  - hist_y:
-      y:
-        plots/stats/hist_y.csv: count
-      x: bin
-      title: control point y
-  - hist_z:
-      y:
-        plots/stats/hist_z.csv: count
-      x: bin
-      title: control point z
-  - hist_width:
-      y:
-        plots/stats/hist_width.csv: count
-      x: bin
-      title: width
-  - hist_thickness:
-      y:
-        plots/stats/hist_thickness.csv: count
-      x: bin
-      title: thickness
-  - hist_cards:
-      y:
-        plots/stats/hist_cards.csv: count
-      x: bin
-      title: cards per hairstyle
-  - hist_card_points:
-      y:
-        plots/stats/hist_card_points.csv: count
-      x: bin
-      title: points per card
-  - hist_points:
-      y:
-        plots/stats/hist_points.csv: count
-      x: bin
-      title: points per hairstyle
-  - hist_length:
-      y:
-        plots/stats/hist_length.csv: count
-      x: bin
-      title: hair length (longest card)
+- plots/stats/histograms.png
+- data/evaluate/contact_sheet.png
+- hist_x:
+    y:
+      plots/stats/hist_x.csv: count
+    x: bin
+    title: control point x
+- hist_y:
+    y:
+      plots/stats/hist_y.csv: count
+    x: bin
+    title: control point y
+- hist_z:
+    y:
+      plots/stats/hist_z.csv: count
+    x: bin
+    title: control point z
+- hist_width:
+    y:
+      plots/stats/hist_width.csv: count
+    x: bin
+    title: width
+- hist_thickness:
+    y:
+      plots/stats/hist_thickness.csv: count
+    x: bin
+    title: thickness
+- hist_cards:
+    y:
+      plots/stats/hist_cards.csv: count
+    x: bin
+    title: cards per hairstyle
+- hist_card_points:
+    y:
+      plots/stats/hist_card_points.csv: count
+    x: bin
+    title: points per card
+- hist_points:
+    y:
+      plots/stats/hist_points.csv: count
+    x: bin
+    title: points per hairstyle
+- hist_length:
+    y:
+      plots/stats/hist_length.csv: count
+    x: bin
+    title: hair length (longest card)

@@ -1,4 +1,6 @@
-# One section per stage; flat values. Paths of every artifact live here (and in dvc.yaml).
+# One section per stage; flat values. Every default of the project lives here (the
+# dataclasses of pipeline/params.py only declare the keys), and so does every artifact
+# path (dvc.yaml reads them as ${section.key}).
 input:
   dir: data/corpus          # point at a folder of real .vrm/.glb/.gltf files to skip synthesize
 
@@ -52,6 +54,7 @@ parameterize:
 
 shards:
   out: data/shards
+  metrics: metrics/shards.json
   hairstyles_per_shard: 1024
   row_group_size: 64
   test_size: 10
@@ -65,6 +68,7 @@ pointclouds:
 
 stats:
   out: plots/stats
+  metrics: metrics/stats.json
 
 execution:
   scheduler: null
@@ -78,6 +82,7 @@ train:
 
 evaluate:
   out: data/evaluate
+  metrics: metrics/evaluate.json
   max_hairstyles: 3
   max_tokens: 2500
   temperature: 0.0

@@ -17,7 +17,7 @@ import time
 from benchmarks.common import CACHE, corpus, in_process, parser
 from pipeline.build import build
 from pipeline.executor import dask_client
-from pipeline.params import Params
+from pipeline.params import default_params
 
 
 def _peak_rss_mib() -> float:
@@ -43,7 +43,7 @@ def main() -> None:
 
     with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
         root = pool.submit(corpus, args.n).result()
-    params = Params()
+    params = default_params()
     out = CACHE / f"build-n{args.n}"
     shutil.rmtree(out, ignore_errors=True)
     # the same LocalCluster the stages start (pipeline.executor), kept for the whole build

@@ -7,7 +7,7 @@ import dataclasses
 import time
 from pathlib import Path
 
-from pipeline.params import Params, SynthesizeParams
+from pipeline.params import Params, default_params
 from stages.synthesize import synthesize
 
 REPO = Path(__file__).resolve().parents[1]
@@ -19,12 +19,13 @@ def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
     """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git)."""
     import hashlib
 
-    version = hashlib.sha256((REPO / "stages" / "synthesize.py").read_bytes()).hexdigest()[:8]
+    code = sorted((REPO / "stages" / "synthesize").glob("*.py"))
+    version = hashlib.sha256(b"".join(f.read_bytes() for f in code)).hexdigest()[:8]
     tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}-{version}"
     out = CACHE / tag
     if (out / "DONE").exists():
         return out
-    p = SynthesizeParams(n=n, seed=seed)
+    p = dataclasses.replace(default_params().synthesize, n=n, seed=seed)
     if clean:
         zero = {
             f.name: 0.0

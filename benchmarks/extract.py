@@ -13,7 +13,7 @@ import trimesh
 
 from benchmarks.common import Timer, corpus, parser
 from pipeline.io import input_files
-from pipeline.params import ExtractParams
+from pipeline.params import default_params
 from stages.extract import extract_file
 
 
@@ -23,7 +23,7 @@ def main() -> None:
     args = ap.parse_args()
     root = corpus(args.n)
     files = input_files(root)
-    p = ExtractParams()
+    p = default_params().extract
     ours, base = Timer(), Timer()
     for f in files:  # warm the page cache
         (root / f).read_bytes()

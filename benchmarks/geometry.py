@@ -13,36 +13,24 @@ from __future__ import annotations
 import numpy as np
 
 from benchmarks.common import REAL_VROID, Timer, corpus, parser
+from pipeline.build import chain
 from pipeline.io import input_files
-from pipeline.params import Params
+from pipeline.params import Params, default_params
+from pipeline.records import Rejected
 from stages.extract import extract_file
-from stages.gates import gate_cards
-from stages.merge import merge_mesh, merge_vertices_pymeshlab
-from stages.parameterize import parameterize_cards
-from stages.split import split_components
-from stages.standardize import standardize_cards
-from stages.units import find_units
-
-STEPS = ("merge", "split", "units", "gates", "standardize", "parameterize")
+from stages.merge import merge_vertices_pymeshlab
 
 
 def run(meshes, p: Params) -> dict[str, float]:
-    timers = {s: Timer() for s in STEPS}
-    for m in meshes:
-        with timers["merge"]:
-            m = merge_mesh(m, p.merge)
-        with timers["split"]:
-            c = split_components(m)
-        with timers["units"]:
-            u = find_units(c, p.units)
-        with timers["gates"]:
-            g = gate_cards(u, p.gates)
-        if not hasattr(g, "points"):
-            continue
-        with timers["standardize"]:
-            s = standardize_cards(g)
-        with timers["parameterize"]:
-            parameterize_cards(s, p.parameterize)
+    """Seconds spent in each stage after extract, over all meshes."""
+    specs = chain()[1:]
+    timers = {s.name: Timer() for s in specs}
+    for record in meshes:
+        for spec in specs:
+            with timers[spec.name]:
+                record = spec.fn(record, getattr(p, spec.name))
+            if isinstance(record, Rejected):
+                break
     return {k: t.total for k, t in timers.items()}
 
 
@@ -71,7 +59,7 @@ def main() -> None:
     ap = parser(__doc__)
     ap.add_argument("--n", type=int, default=60)
     args = ap.parse_args()
-    p = Params()
+    p = default_params()
     root = corpus(args.n, clean=True)
     meshes = [
         m for f in input_files(root) if hasattr(m := extract_file(root / f, f, p.extract), "faces")

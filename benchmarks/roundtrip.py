@@ -22,23 +22,14 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from benchmarks.common import REAL_VROID, corpus, parser
+from pipeline.build import chain, reference_mesh
 from pipeline.export import hairstyle_mesh
 from pipeline.io import input_files
-from pipeline.params import Params
+from pipeline.params import Params, default_params
 from pipeline.records import Hairstyle
-from pipeline.stage import apply_chain
-from stages.extract import extract_file
-from stages.merge import merge_mesh
-from stages.split import split_components
-from stages.units import valid_card_faces
+from pipeline.runner import SourceFile, apply_chain
 
 N_SURFACE = 20_000
-
-
-def valid_card_mesh(mesh, p: Params):
-    """Vertices and faces of the original valid cards (after merge and split)."""
-    comps = split_components(merge_mesh(mesh, p.merge))
-    return comps.vertices, valid_card_faces(comps, min_rings=p.units.min_rings)
 
 
 def chamfer(va, fa, vb, fb, seed: int) -> float:
@@ -49,11 +40,11 @@ def chamfer(va, fa, vb, fb, seed: int) -> float:
     return 0.5 * (cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean())
 
 
-def measure(mesh, p: Params, out: dict) -> None:
-    h = apply_chain(mesh, p)
+def measure(path, p: Params, out: dict) -> None:
+    h = apply_chain(SourceFile(path, path.name), chain(), p)
     if not isinstance(h, Hairstyle):
         return
-    v0, f0 = valid_card_mesh(mesh, p)
+    v0, f0, n_triangles = reference_mesh(path, path.name, p)
     rebuilt = hairstyle_mesh(h, triangles=True)
     used = np.unique(f0)
     dist, idx = cKDTree(rebuilt.vertices).query(v0[used])
@@ -63,8 +54,8 @@ def measure(mesh, p: Params, out: dict) -> None:
     out.setdefault("chamfer", []).append(chamfer(v0, f0, rebuilt.vertices, rebuilt.faces, seed=0))
     out.setdefault("floor", []).append(chamfer(v0, f0, v0, f0, seed=10))
     tokens = len(h.points) + len(h.card_length) + 1
-    out.setdefault("compact", []).append(tokens / (9 * len(mesh.faces)))
-    out.setdefault("per_tri", []).append(len(h.points) / len(mesh.faces))
+    out.setdefault("compact", []).append(tokens / (9 * n_triangles))
+    out.setdefault("per_tri", []).append(len(h.points) / n_triangles)
 
 
 def summary(label: str, out: dict) -> None:
@@ -95,9 +86,9 @@ def render_vita(p: Params, out: str) -> None:
     from pipeline.render import render_sheet
     from stages.split import face_components
 
-    mesh = extract_file(REAL_VROID / "hair_Vita.vrm", "hair_Vita.vrm", p.extract)
-    h = apply_chain(mesh, p)
-    v0, f0 = valid_card_mesh(mesh, p)
+    path = REAL_VROID / "hair_Vita.vrm"
+    h = apply_chain(SourceFile(path, path.name), chain(), p)
+    v0, f0, _ = reference_mesh(path, path.name, p)
     comp, _ = face_components(f0, len(v0))
     rebuilt = hairstyle_mesh(h)
     # colour each rebuilt card like the original card it came from (nearest centre)
@@ -125,15 +116,15 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument("--render", help="also write a before/after PNG of hair_Vita.vrm here")
     args = ap.parse_args()
-    p = Params()
+    p = default_params()
     root = corpus(args.n, clean=True)
     out: dict = {}
     for f in input_files(root):
-        measure(extract_file(root / f, f, p.extract), p, out)
+        measure(root / f, p, out)
     summary("generated", out)
     if REAL_VROID.exists():
         real: dict = {}
-        measure(extract_file(REAL_VROID / "hair_Vita.vrm", "hair_Vita.vrm", p.extract), p, real)
+        measure(REAL_VROID / "hair_Vita.vrm", p, real)
         summary("real hair_Vita.vrm", real)
         if args.render:
             render_vita(p, args.render)

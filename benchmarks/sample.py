@@ -81,26 +81,25 @@ def evaluate_seconds(n_tokens: int) -> None:
     from benchmarks.common import CACHE, corpus, in_process
     from model import checkpoint
     from model.evaluate import EvalConfig, evaluate
-    from pipeline.build import build
-    from pipeline.params import Params
+    from pipeline.build import build, reference_surface
+    from pipeline.params import default_params
 
-    params = in_process(Params()).replace(shards={"test_size": 3, "val_size": 2})
+    params = in_process(default_params()).replace(shards={"test_size": 3, "val_size": 2})
     out = CACHE / "sample-bench-build"
     shutil.rmtree(out, ignore_errors=True)
     build(corpus(30), out, params)
     ckpt = checkpoint.save(
         CACHE / "tiny-untrained.safetensors", HairTransformer(tiny().model), tiny(), step=0
     )
-    cfg = EvalConfig(max_hairstyles=3, sample=SampleConfig(temperature=0.0, max_tokens=n_tokens))
+    cfg = EvalConfig(3, "test", 0, SampleConfig(temperature=0.0, max_tokens=n_tokens))
     t0 = time.perf_counter()
     m = evaluate(
         ckpt,
-        out / "shards",
+        out,
         out / "pointclouds",
         CACHE / "sample-bench-eval",
-        input_dir=corpus(30),
         cfg=cfg,
-        params=params,
+        reference=reference_surface(corpus(30), params),
     )
     total = (time.perf_counter() - t0) / max(m["hairstyles"], 1)
     print(

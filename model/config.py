@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -159,7 +158,3 @@ def load_config(name_or_path: str, overrides: dict | None = None) -> TrainConfig
     if overrides:
         base = _merge(base, overrides)
     return TrainConfig.from_dict(base)
-
-
-def replace_model(cfg: TrainConfig, **changes) -> TrainConfig:
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **changes))

@@ -21,7 +21,7 @@ import schemas
 from model.network import Batch
 from model.tokenizer import PAD, TokenizerConfig, TokenSequence, build_sequence, encode_points
 from pipeline import records as rec
-from stages.pointclouds import cloud_name
+from pipeline.layout import cloud_path, shard_files
 
 
 @dataclass(frozen=True)
@@ -33,15 +33,11 @@ class Sample:
 
 def shard_units(shard_dir: str | Path, cloud_dir: str | Path) -> list[tuple[Path, int, Path]]:
     """(shard file, row group, point-cloud file) of every row group, in order."""
-    shard_dir, cloud_dir = Path(shard_dir), Path(cloud_dir)
-    shards = sorted(shard_dir.glob("shard-*.parquet")) or sorted(
-        (shard_dir / "shards").glob("shard-*.parquet")
-    )
-    units = []
-    for si, shard in enumerate(shards):
-        for g in range(pq.ParquetFile(shard).num_row_groups):
-            units.append((shard, g, cloud_dir / cloud_name(si, g)))
-    return units
+    return [
+        (shard, g, cloud_path(cloud_dir, si, g))
+        for si, shard in enumerate(shard_files(shard_dir))
+        for g in range(pq.ParquetFile(shard).num_row_groups)
+    ]
 
 
 def subsample_seed(hairstyle_id: str, seed: int, epoch: int) -> int:
@@ -81,10 +77,10 @@ class ShardDataset(IterableDataset):
         return units[self.rank * n_workers + wid :: self.world * n_workers]
 
     def __iter__(self) -> Iterator[Sample]:
-        for shard, group, cloud_path in self._my_units():
+        for shard, group, clouds_file in self._my_units():
             pf = schemas.open_parquet(shard, schemas.HAIRSTYLE_SCHEMA)
             table = schemas.read_row_group(pf, group, schemas.HAIRSTYLE_SCHEMA, where=str(shard))
-            clouds = schemas.read_table(cloud_path, schemas.POINTCLOUD_SCHEMA)
+            clouds = schemas.read_table(clouds_file, schemas.POINTCLOUD_SCHEMA)
             ids = clouds.column("hairstyle_id").to_pylist()
             pts = rec.list_values(clouds.column("points"))
             nrm = rec.list_values(clouds.column("normals"))
@@ -97,7 +93,7 @@ class ShardDataset(IterableDataset):
             ):
                 if cid != h.ident.hairstyle_id:
                     raise ValueError(
-                        f"{cloud_path}: point clouds out of step with {shard} "
+                        f"{clouds_file}: point clouds out of step with {shard} "
                         f"({cid} != {h.ident.hairstyle_id})"
                     )
                 if self.split is not None and h.split != self.split:

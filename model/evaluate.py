@@ -15,9 +15,11 @@ and ``contact_sheet.png`` (ground truth beside prediction, each card its own col
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -25,7 +27,6 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-import schemas
 from model import checkpoint
 from model.metrics import all_metrics, card_metrics
 from model.sample import SampleConfig, generate, to_hairstyle
@@ -33,9 +34,15 @@ from model.tokenizer import decode_points, encode_points
 from pipeline import records as rec
 from pipeline.cards import build_mesh
 from pipeline.io import write_json, write_table
-from stages.pointclouds import find_cloud, sample_surface, seed_of
+from pipeline.layout import default_clouds, model_path
+from pipeline.params import EvaluateParams, load_params
+from pipeline.readers import find_cloud, iter_hairstyles
+from pipeline.surface import sample_points, seed_of
 
 log = logging.getLogger(__name__)
+
+#: reference(hairstyle, n, seed) -> (points (n, 3), triangles of the original) or None
+Reference = Callable[[rec.Hairstyle, int, int], "tuple[np.ndarray, int] | None"]
 
 N_EVAL_POINTS = 10_000
 CARD_POINTS = 256
@@ -43,14 +50,15 @@ CARD_POINTS = 256
 
 @dataclass(frozen=True)
 class EvalConfig:
-    max_hairstyles: int = 4
-    split: str = "test"
-    seed: int = 0
-    sample: SampleConfig = SampleConfig(temperature=0.0, max_tokens=3000)
+    max_hairstyles: int
+    split: str
+    seed: int
+    sample: SampleConfig
 
-
-def _surface(vertices, faces, n, seed):
-    return sample_surface(vertices, faces, n, seed)[0]
+    @classmethod
+    def from_params(cls, e: EvaluateParams, *, split: str = "test") -> EvalConfig:
+        sample = SampleConfig(temperature=e.temperature, max_tokens=e.max_tokens, seed=e.seed)
+        return cls(max_hairstyles=e.max_hairstyles, split=split, seed=e.seed, sample=sample)
 
 
 def _card_clouds(h: rec.Hairstyle, seed: int) -> list[np.ndarray]:
@@ -61,28 +69,8 @@ def _card_clouds(h: rec.Hairstyle, seed: int) -> list[np.ndarray]:
         used, inv = np.unique(f, return_inverse=True)
         if len(f) == 0:
             continue
-        out.append(_surface(mesh.vertices[used], inv.reshape(-1, 3), CARD_POINTS, seed + c))
+        out.append(sample_points(mesh.vertices[used], inv.reshape(-1, 3), CARD_POINTS, seed + c))
     return out
-
-
-def original_mesh(source: Path, params):
-    """Valid-card triangles of the source file (through extract -> units), or None."""
-    from stages.extract import extract_file
-    from stages.merge import merge_mesh
-    from stages.split import split_components
-    from stages.units import valid_card_faces
-
-    if not source.exists():
-        return None
-    mesh = extract_file(source, source.name, params.extract)
-    if not hasattr(mesh, "faces"):
-        return None
-    comps = split_components(merge_mesh(mesh, params.merge))
-    return (
-        comps.vertices,
-        valid_card_faces(comps, min_rings=params.units.min_rings),
-        len(mesh.faces),
-    )
 
 
 def quantized(h: rec.Hairstyle, tok) -> rec.Hairstyle:
@@ -97,27 +85,18 @@ def evaluate(
     cloud_dir: str | Path,
     out: str | Path,
     *,
-    input_dir: str | Path | None = None,
-    cfg: EvalConfig = EvalConfig(),
-    params=None,
+    cfg: EvalConfig,
+    reference: Reference | None = None,
 ) -> dict:
-    from pipeline.params import Params
+    """Score the model on ``cfg.split`` of a shards root; ``reference(h, n, seed)`` gives
+    ``(points, n_triangles)`` of the original mesh, or None (then the stored cloud)."""
     from pipeline.render import render_sheet
 
-    params = params or Params()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model, tcfg, _ = checkpoint.load(ckpt)
     tok = tcfg.model.tokenizer
-    shard_dir = Path(shard_dir)
-    files = sorted(shard_dir.glob("shard-*.parquet")) or sorted(
-        (shard_dir / "shards").glob("shard-*.parquet")
-    )
-    tests = []
-    for f in files:
-        for h in rec.hairstyles_from_table(schemas.read_table(f, schemas.HAIRSTYLE_SCHEMA)):
-            if h.split == cfg.split and len(tests) < cfg.max_hairstyles:
-                tests.append(h)
+    tests = list(itertools.islice(iter_hairstyles(shard_dir, split=cfg.split), cfg.max_hairstyles))
     rows, sheet, failures = [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
     t_total = 0.0
     for h in tests:
@@ -132,13 +111,12 @@ def evaluate(
         g = generate(model, cond, replace(cfg.sample, seed=seed), input_points=[cloud[:, :3]])[0]
         elapsed = time.perf_counter() - t0
         t_total += elapsed
-        orig = original_mesh(Path(input_dir) / h.ident.source, params) if input_dir else None
+        orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
         if orig is None:
             failures["no_source"] += 1
             gt_pts, n_tris = cloud[:, :3], None
         else:
-            gt_pts = _surface(orig[0], orig[1], N_EVAL_POINTS, seed)
-            n_tris = orig[2]
+            gt_pts, n_tris = orig
         q = quantized(h, tok)
         qm = build_mesh(q.points, q.width, q.thickness, q.card_length)
         row = {
@@ -153,7 +131,7 @@ def evaluate(
             **{
                 f"repr_{k}": v
                 for k, v in all_metrics(
-                    _surface(qm.vertices, qm.faces, N_EVAL_POINTS, seed), gt_pts, seed=seed
+                    sample_points(qm.vertices, qm.faces, N_EVAL_POINTS, seed), gt_pts, seed=seed
                 ).items()
             },
             "repr_tokens_per_triangle": (len(h.points) + len(h.card_length) + 1) / n_tris
@@ -168,7 +146,7 @@ def evaluate(
             continue
         pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
         pm = build_mesh(pred.points, pred.width, pred.thickness, pred.card_length)
-        pred_pts = _surface(pm.vertices, pm.faces, N_EVAL_POINTS, seed + 1)
+        pred_pts = sample_points(pm.vertices, pm.faces, N_EVAL_POINTS, seed + 1)
         row.update(all_metrics(pred_pts, gt_pts, seed=seed))
         row.update(card_metrics(_card_clouds(pred, seed), _card_clouds(h, seed), seed=seed))
         rows.append(row)
@@ -235,50 +213,55 @@ def summarize(rows: list[dict], failures: dict, seconds: float) -> dict:
 
 
 def stage_main() -> None:
-    from pipeline.params import load_params
-
+    """The DVC ``evaluate`` stage (no source files: the stored clouds are the reference)."""
     logging.basicConfig(level=logging.INFO)
     p = load_params()
-    e = p.evaluate
-    cfg = EvalConfig(
-        max_hairstyles=e.max_hairstyles,
-        sample=SampleConfig(temperature=e.temperature, max_tokens=e.max_tokens, seed=e.seed),
-    )
     metrics = evaluate(
-        Path(p.train.out) / "model.safetensors",
-        Path(p.shards.out) / "shards",
+        model_path(p.train.out),
+        p.shards.out,
         p.pointclouds.out,
-        e.out,
-        input_dir=p.input.dir,
-        cfg=cfg,
-        params=p,
+        p.evaluate.out,
+        cfg=EvalConfig.from_params(p.evaluate),
     )
-    write_json(metrics, Path("metrics") / "evaluate.json")
+    write_json(metrics, p.evaluate.metrics)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """animehair evaluate --checkpoint CKPT --shards DIR --out DIR [--input-dir DIR]"""
-    from model.train import default_clouds
+def main(argv: list[str] | None = None, *, reference_for=None) -> int:
+    """animehair evaluate --checkpoint CKPT --shards DIR --out DIR [--input-dir DIR]
 
+    ``reference_for(input_dir, params)`` makes the reference of ``--input-dir`` (the
+    entry point that composes the data path passes it)."""
+    defaults = load_params().evaluate
     ap = argparse.ArgumentParser(prog="animehair evaluate", description=__doc__)
     ap.add_argument("--checkpoint", required=True)
     ap.add_argument("--shards", required=True)
     ap.add_argument("--pointclouds")
     ap.add_argument("--input-dir", help="folder of the source characters (for the original meshes)")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--max-hairstyles", type=int, default=EvalConfig.max_hairstyles)
-    ap.add_argument("--max-tokens", type=int, default=3000)
-    ap.add_argument("--temperature", type=float, default=0.0)
+    ap.add_argument("--max-hairstyles", type=int, default=defaults.max_hairstyles)
+    ap.add_argument("--max-tokens", type=int, default=defaults.max_tokens)
+    ap.add_argument("--temperature", type=float, default=defaults.temperature)
     ap.add_argument("--split", default="test")
     args = ap.parse_args(argv)
-    clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(Path(args.shards))
-    cfg = EvalConfig(
+    clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(args.shards)
+    e = replace(
+        defaults,
         max_hairstyles=args.max_hairstyles,
-        split=args.split,
-        sample=SampleConfig(temperature=args.temperature, max_tokens=args.max_tokens),
+        max_tokens=args.max_tokens,
+        temperature=args.temperature,
     )
+    reference = None
+    if args.input_dir:
+        if reference_for is None:
+            raise SystemExit("--input-dir needs the animehair command (it reads the sources)")
+        reference = reference_for(args.input_dir, load_params())
     metrics = evaluate(
-        args.checkpoint, args.shards, clouds, args.out, input_dir=args.input_dir, cfg=cfg
+        args.checkpoint,
+        args.shards,
+        clouds,
+        args.out,
+        cfg=EvalConfig.from_params(e, split=args.split),
+        reference=reference,
     )
     print(json.dumps(metrics, indent=2))  # noqa: T201
     return 0

@@ -355,8 +355,8 @@ def _load_cloud(args, n_points: int) -> np.ndarray:
             if arr.shape[1] == 3:
                 arr = np.concatenate([arr, np.zeros_like(arr)], axis=1)
     else:
-        from model.train import default_clouds
-        from stages.pointclouds import find_cloud
+        from pipeline.layout import default_clouds
+        from pipeline.readers import find_cloud
 
         clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(Path(args.shards))
         arr = find_cloud(clouds, args.id)

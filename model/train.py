@@ -23,6 +23,8 @@ from model.config import TrainConfig, load_config
 from model.data import ShardDataset, bucketed
 from model.network import Batch, HairTransformer, parameter_count
 from model.tokenizer import POINT
+from pipeline.layout import default_clouds, metrics_path, model_path
+from pipeline.params import load_params
 
 log = logging.getLogger(__name__)
 
@@ -198,7 +200,7 @@ def train(
                     )
             live.next_step()
         if rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or last):
-            checkpoint.save(out / "model.safetensors", model, cfg, step=step + 1, optimizer=opt)
+            checkpoint.save(model_path(out), model, cfg, step=step + 1, optimizer=opt)
     if rank == 0 and history:
         vals = [h for h in history if "val_loss" in h]
         metrics = {
@@ -212,7 +214,7 @@ def train(
                 {"val_loss_first": vals[0]["val_loss"], "val_loss": vals[-1]["val_loss"]}
             )
         out.mkdir(parents=True, exist_ok=True)
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        metrics_path(out).write_text(json.dumps(metrics, indent=2))
         (out / "history.json").write_text(json.dumps(history))
         if live is not None:
             for k, v in metrics.items():
@@ -248,28 +250,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def default_clouds(shards: Path) -> Path:
-    """OUT/pointclouds beside OUT/shards (a build), or data/pointclouds beside data/shards."""
-    root = shards.parent if shards.name == "shards" and not (shards / "shards").exists() else shards
-    for cand in (root / "pointclouds", root.parent / "pointclouds"):
-        if cand.exists():
-            return cand
-    raise FileNotFoundError(f"no point clouds found beside {shards}; pass --pointclouds")
-
-
 def stage_main() -> None:
-    """The DVC ``train`` stage: the configured preset on data/shards, curves through DVCLive."""
-    from pipeline.params import load_params
-
+    """The DVC ``train`` stage: the configured preset on the shards, curves through DVCLive."""
     logging.basicConfig(level=logging.INFO)
     params = load_params()
-    cfg = load_config(params.train.config, {"max_steps": params.train.max_steps})
+    over = {} if params.train.max_steps is None else {"max_steps": params.train.max_steps}
+    cfg = load_config(params.train.config, over)
     train(
-        cfg,
-        Path(params.shards.out) / "shards",
-        params.pointclouds.out,
-        params.train.out,
-        live_dir=params.train.live,
+        cfg, params.shards.out, params.pointclouds.out, params.train.out, live_dir=params.train.live
     )
 
 

@@ -1,16 +1,62 @@
-"""`animehair build`: the whole data path in memory per partition, same functions as DVC."""
+"""`animehair build`: the whole data path in memory per partition, same functions as DVC.
+
+An entry point: it composes the stages. The per-hairstyle chain is read off the stage
+modules' specs (``stages.<name>.SPEC``): it starts at the stage that reads input files
+and follows each spec's ``upstream``, so a new stage module joins the chain by naming
+its upstream.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import importlib
 import logging
+import pkgutil
 import shutil
 from pathlib import Path
 
+import numpy as np
+
+import stages
+from pipeline.layout import POINTCLOUDS_DIR
 from pipeline.params import Params
-from pipeline.stage import run_extract
+from pipeline.records import Rejected
+from pipeline.runner import SourceFile, StageSpec, apply_chain, run_files
 
 log = logging.getLogger(__name__)
+
+
+@functools.cache
+def stage_specs() -> dict[str, StageSpec]:
+    """The spec of every per-hairstyle stage module, by name."""
+    specs = {}
+    for info in pkgutil.iter_modules(stages.__path__):
+        module = importlib.import_module(f"stages.{info.name}")
+        spec = getattr(module, "SPEC", None)
+        if isinstance(spec, StageSpec):
+            specs[spec.name] = spec
+    return specs
+
+
+def chain(upto: str | None = None) -> tuple[StageSpec, ...]:
+    """The per-hairstyle stages in order, from reading a file to ``upto`` (default: the
+    last one)."""
+    specs = stage_specs()
+    heads = [s for s in specs.values() if s.upstream is None]
+    if len(heads) != 1:
+        raise RuntimeError(f"expected one stage that reads input files, found {heads}")
+    order = [heads[0]]
+    while order[-1].name != upto:
+        nxt = [s for s in specs.values() if s.upstream == order[-1].name]
+        if len(nxt) > 1:
+            raise RuntimeError(f"stages {[s.name for s in nxt]} share one upstream")
+        if not nxt:
+            if upto is not None:
+                raise KeyError(f"no stage {upto!r} downstream of {order[0].name}")
+            break
+        order.append(nxt[0])
+    return tuple(order)
 
 
 def build(
@@ -18,16 +64,73 @@ def build(
 ) -> dict:
     """extract -> ... -> parameterize per partition, then shards (+ point clouds) into ``out``."""
     from stages.pointclouds import build_pointclouds
-    from stages.shards import SHARDS_DIR, build_shards
+    from stages.shards import build_shards
 
     out = Path(out)
     params = dataclasses.replace(
         params, input=dataclasses.replace(params.input, dir=str(input_dir))
     )
     work = out / "work"
-    run_extract(params, work / "parameterized", chain=True)
+    run_files(params, work / "parameterized", chain())
     metrics = build_shards(work / "parameterized", out, params)
     if pointclouds:
-        build_pointclouds(out / SHARDS_DIR, out / "pointclouds", params)
+        build_pointclouds(out, out / POINTCLOUDS_DIR, params)
     shutil.rmtree(work)
     return metrics
+
+
+def reference_mesh(path: str | Path, source: str, params: Params):
+    """The valid-card triangles of a source file, as the data path sees them.
+
+    Returns
+    -------
+    (vertices (v, 3) float64, faces (f, 3) int64, all hair triangles: int), or None when
+    the file is rejected before its cards are found.
+    """
+    from stages.units import valid_card_faces
+
+    comps = apply_chain(SourceFile(Path(path), source), chain(upto="split"), params)
+    if isinstance(comps, Rejected):
+        return None
+    faces = valid_card_faces(comps, min_rings=params.units.min_rings)
+    return comps.vertices, faces, int(len(comps.faces))
+
+
+def reference_surface(input_dir: str | Path, params: Params):
+    """A ``reference(hairstyle, n, seed) -> (n, 3) points | None`` over the original
+    files under ``input_dir`` (for :func:`model.evaluate.evaluate`)."""
+    from pipeline.surface import sample_points
+
+    def reference(h, n: int, seed: int) -> tuple[np.ndarray, int] | None:
+        mesh = reference_mesh(Path(input_dir) / h.ident.source, h.ident.source, params)
+        if mesh is None or len(mesh[1]) == 0:
+            return None
+        return sample_points(mesh[0], mesh[1], n, seed), mesh[2]
+
+    return reference
+
+
+def render_preview(corpus: str | Path, names: list[str], out: str | Path, params: Params) -> Path:
+    """Front / side / top renders of some corpus characters as the pipeline reads them
+    (extract -> merge -> split): each card its own colour, the head in grey for scale."""
+    import json
+
+    from pipeline.render import render_characters
+
+    rows = []
+    for name in names:
+        comps = apply_chain(SourceFile(Path(corpus) / name, name), chain(upto="split"), params)
+        if isinstance(comps, Rejected):
+            raise ValueError(f"{name}: {comps.reason} at {comps.stage} ({comps.message})")
+        truth = json.loads((Path(corpus) / name).with_suffix(".truth.json").read_text())
+        n = len(comps.component_watertight)
+        rows.append(
+            (
+                f"{name} ({truth['kind']}, {n} cards)",
+                comps.vertices,
+                comps.faces,
+                comps.face_component,
+                (np.asarray(truth["head_center"]), float(truth["head_radius"])),
+            )
+        )
+    return render_characters(rows, out)

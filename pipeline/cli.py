@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from pipeline.params import DEFAULT_PARAMS, Params, load_params
+from schemas import Status
 
 
 def _params(args) -> Params:
@@ -23,14 +24,15 @@ def _params(args) -> Params:
 
 
 def cmd_synth(args) -> int:
-    from stages.synthesize import render_preview, synthesize
+    from pipeline.build import render_preview
+    from stages.synthesize import synthesize
 
     params = _params(args)
     sp = dataclasses.replace(params.synthesize, n=args.n, seed=args.seed)
     truths = synthesize(args.out, sp)
     if args.preview:
-        names = [t["file"] for t in truths if t["status"] == "accepted"][:3]
-        render_preview(args.out, names, args.preview)
+        names = [t["file"] for t in truths if t["status"] == Status.ACCEPTED][:3]
+        render_preview(args.out, names, args.preview, params)
     kinds: dict[str, int] = {}
     for t in truths:
         kinds[t["kind"]] = kinds.get(t["kind"], 0) + 1
@@ -39,14 +41,16 @@ def cmd_synth(args) -> int:
 
 
 def cmd_extract(args) -> int:
-    from pipeline.io import read_report, stage_parts
-    from pipeline.stage import run_extract
+    from pipeline.build import chain
+    from pipeline.io import read_report
+    from pipeline.layout import stage_parts
+    from pipeline.runner import run_files
 
     params = _params(args)
     params = dataclasses.replace(
         params, input=dataclasses.replace(params.input, dir=args.input_dir)
     )
-    out = run_extract(params, args.out)
+    out = run_files(params, args.out, chain(upto="extract"))
     rows = read_report(out)
     n_ok = sum(pq_rows(p) for p in stage_parts(out))
     print(f"{n_ok} hair meshes, {len(rows)} rejected -> {out}")  # noqa: T201
@@ -68,7 +72,8 @@ def cmd_build(args) -> int:
 
 
 def cmd_mesh(args) -> int:
-    from pipeline.export import export_mesh, find_hairstyle, hairstyle_mesh
+    from pipeline.export import export_mesh, hairstyle_mesh
+    from pipeline.readers import find_hairstyle
 
     h = find_hairstyle(args.shards, args.id)
     mesh = hairstyle_mesh(h, triangles=args.triangles)
@@ -78,14 +83,11 @@ def cmd_mesh(args) -> int:
 
 
 def cmd_stats(args) -> int:
+    from pipeline.layout import report_path, shards_root
     from stages.stats import compute_stats, format_table
 
-    shards = Path(args.shards)
-    report = args.report or next(
-        (p for p in (shards / "report.parquet", shards.parent / "report.parquet") if p.exists()),
-        None,
-    )
-    summary = compute_stats(shards, report=report, plot_dir=args.plots)
+    report = args.report or report_path(shards_root(args.shards))
+    summary = compute_stats(args.shards, report=report, plot_dir=args.plots)
     print(format_table(summary))  # noqa: T201
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
@@ -152,6 +154,11 @@ MODEL_COMMANDS = {"train": "model.train", "sample": "model.sample", "evaluate": 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "evaluate":
+        from model.evaluate import main as evaluate_main
+        from pipeline.build import reference_surface
+
+        return evaluate_main(argv[1:], reference_for=reference_surface)
     if argv and argv[0] in MODEL_COMMANDS:
         import importlib
 

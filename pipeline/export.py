@@ -6,10 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-import schemas
 from pipeline import records as rec
 from pipeline.cards import CardMesh, build_mesh
 from pipeline.render import card_colors
+from pipeline.shapes import DIAMOND_K, TRIANGLE_K
+from schemas import CardShape
 
 SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 
@@ -17,7 +18,8 @@ SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 def hairstyle_mesh(h: rec.Hairstyle, *, triangles: bool = False) -> CardMesh:
     """Rebuild the cards; ``triangles`` rebuilds triangle cards as their original triangles
     instead of their standardized diamonds."""
-    k = np.where(np.array(h.card_shape) == "triangle", 3, 4) if triangles else None
+    shape = np.array(h.card_shape)
+    k = np.where(shape == CardShape.TRIANGLE, TRIANGLE_K, DIAMOND_K) if triangles else None
     return build_mesh(
         h.points,
         h.width,
@@ -26,22 +28,6 @@ def hairstyle_mesh(h: rec.Hairstyle, *, triangles: bool = False) -> CardMesh:
         card_k=k,
         apex_side=h.apex_side if triangles else None,
     )
-
-
-def find_hairstyle(shard_dir: str | Path, hairstyle_id: str) -> rec.Hairstyle:
-    """One hairstyle from a shards folder (OUT or OUT/shards) by id."""
-    import pyarrow.compute as pc
-
-    root = Path(shard_dir)
-    files = sorted(root.glob("shard-*.parquet")) or sorted(
-        (root / "shards").glob("shard-*.parquet")
-    )
-    for path in files:
-        table = schemas.read_table(path, schemas.HAIRSTYLE_SCHEMA)
-        hit = table.filter(pc.equal(table.column("hairstyle_id"), hairstyle_id))
-        if hit.num_rows:
-            return rec.hairstyles_from_table(hit)[0]
-    raise KeyError(f"hairstyle {hairstyle_id!r} is not in {shard_dir}")
 
 
 def export_mesh(mesh: CardMesh, out: str | Path, *, colors: bool = True) -> Path:

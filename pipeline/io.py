@@ -12,10 +12,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from pipeline.layout import report_path
 
 INPUT_SUFFIXES = (".vrm", ".glb", ".gltf")
-PARTS_DIR = "parts"
-REPORT_FILE = "report.parquet"
 #: Parquet settings shared by every artifact (deterministic bytes for equal tables).
 #: Dictionary encoding is only worth it for strings; floating-point columns are written
 #: byte-stream-split, which zstd compresses far better and faster (point clouds: 4x
@@ -77,15 +76,6 @@ def write_json(obj, path: str | Path) -> Path:
     return path
 
 
-def part_path(stage_dir: str | Path, index: int) -> Path:
-    return Path(stage_dir) / PARTS_DIR / f"part-{index:05d}.parquet"
-
-
-def stage_parts(stage_dir: str | Path) -> list[Path]:
-    """The part files of a stage artifact, in index order."""
-    return sorted((Path(stage_dir) / PARTS_DIR).glob("part-*.parquet"))
-
-
 def reset_dir(path: str | Path) -> Path:
     """Empty a stage's output directory (DVC also removes outs before running a stage)."""
     import shutil
@@ -102,7 +92,7 @@ def report_table(rows: Sequence[dict]) -> pa.Table:
 
 
 def read_report(stage_dir: str | Path) -> list[dict]:
-    path = Path(stage_dir) / REPORT_FILE
+    path = report_path(stage_dir)
     if not path.exists():
         return []
     return schemas.read_table(path, schemas.REPORT_SCHEMA).to_pylist()
@@ -110,7 +100,7 @@ def read_report(stage_dir: str | Path) -> list[dict]:
 
 def write_report(rows: Sequence[dict], stage_dir: str | Path) -> Path:
     rows = sorted(rows, key=lambda r: r["source"])
-    return write_table(report_table(rows), Path(stage_dir) / REPORT_FILE)
+    return write_table(report_table(rows), report_path(stage_dir))
 
 
 def input_files(root: str | Path) -> list[str]:
@@ -126,11 +116,3 @@ def input_files(root: str | Path) -> list[str]:
 
 def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
-
-
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()

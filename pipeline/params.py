@@ -1,165 +1,185 @@
-"""`params.yaml`: one frozen dataclass per section, one source per number."""
+"""`params.yaml`: one frozen dataclass per section, one source per number.
+
+The project's ``params.yaml`` is the only place a default value is written: the
+dataclasses below declare each key's type and meaning, :func:`default_params` reads the
+values. A user's params file (``--params``, or ``./params.yaml`` where DVC runs) may name
+any subset of sections and keys; the rest keep the project's values.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
-from dataclasses import dataclass, field
+import typing
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
+#: the params file a command reads unless told otherwise (DVC runs in the project root)
 DEFAULT_PARAMS = Path("params.yaml")
+#: the project's own params file: every default lives there
+PROJECT_PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
+#: keys that name where an artifact goes, not what it holds (outside the params hash)
+PATH_KEYS = ("out", "metrics", "live")
 
 
 @dataclass(frozen=True)
 class InputParams:
     #: folder of .vrm/.glb/.gltf files; the default is the synthesized corpus
-    dir: str = "data/corpus"
+    dir: str
 
 
 @dataclass(frozen=True)
 class SynthesizeParams:
-    out: str = "data/corpus"
-    n: int = 200
-    seed: int = 1
+    out: str
+    n: int
+    seed: int
     #: share of characters written as VRM 0.x (facing -z) instead of VRM 1.0
-    share_vrm0: float = 0.3
+    share_vrm0: float
     #: share of characters whose hair mesh is skinned (node transform ignored)
-    share_skinned: float = 0.5
+    share_skinned: float
     #: shares of labelled defects (the rest are clean characters)
-    share_minor_defects: float = 0.08
-    share_low_recall: float = 0.05
-    share_outlier: float = 0.03
-    share_too_many_points: float = 0.02
-    share_truncated: float = 0.01
-    share_random_bytes: float = 0.01
-    share_no_hair: float = 0.01
-    share_nan: float = 0.01
-    share_duplicate: float = 0.02
+    share_minor_defects: float
+    share_low_recall: float
+    share_outlier: float
+    share_too_many_points: float
+    share_truncated: float
+    share_random_bytes: float
+    share_no_hair: float
+    share_nan: float
+    share_duplicate: float
 
 
 @dataclass(frozen=True)
 class ExtractParams:
-    out: str = "data/extract"
+    out: str
     #: case-insensitive regex a material or node name must match
-    include: str = "hair"
+    include: str
     #: case-insensitive regex that excludes a primitive (the scalp cap)
-    exclude: str = "hairback"
-    max_vertices: int = 5_000_000
+    exclude: str
+    max_vertices: int
     #: input files per partition (one output part each)
-    partition_size: int = 32
+    partition_size: int
 
 
 @dataclass(frozen=True)
 class MergeParams:
-    out: str = "data/merge"
+    out: str
     #: merge distance in normalized units
-    tolerance: float = 1e-6
+    tolerance: float
     #: faces of smaller area (normalized units^2) are degenerate
-    min_face_area: float = 1e-14
+    min_face_area: float
 
 
 @dataclass(frozen=True)
 class SplitParams:
-    out: str = "data/split"
+    out: str
 
 
 @dataclass(frozen=True)
 class UnitsParams:
-    out: str = "data/units"
-    min_rings: int = 3
+    out: str
+    min_rings: int
 
 
 @dataclass(frozen=True)
 class GatesParams:
-    out: str = "data/gates"
-    min_recall: float = 0.98
-    max_width_thickness: float = 0.10
-    max_points: int = 6000
+    out: str
+    min_recall: float
+    max_width_thickness: float
+    max_points: int
 
 
 @dataclass(frozen=True)
 class StandardizeParams:
-    out: str = "data/standardize"
+    out: str
 
 
 @dataclass(frozen=True)
 class ParameterizeParams:
-    out: str = "data/parameterize"
+    out: str
     #: percentile of per-card max y that places the root anchor
-    anchor_percentile: float = 95.0
+    anchor_percentile: float
 
 
 @dataclass(frozen=True)
 class ShardsParams:
-    out: str = "data/shards"
-    hairstyles_per_shard: int = 1024
-    row_group_size: int = 64
+    out: str
+    #: DVC metrics file of the shard counts
+    metrics: str
+    hairstyles_per_shard: int
+    row_group_size: int
     #: hairstyles in the test and validation splits (the paper's test split has 100)
-    test_size: int = 10
-    val_size: int = 10
+    test_size: int
+    val_size: int
     #: grid of the geometry hash used for duplicates and splits (normalized units)
-    hash_quantum: float = 1e-4
+    hash_quantum: float
 
 
 @dataclass(frozen=True)
 class PointcloudsParams:
-    out: str = "data/pointclouds"
-    n_points: int = 10_000
-    seed: int = 0
+    out: str
+    n_points: int
+    seed: int
 
 
 @dataclass(frozen=True)
 class StatsParams:
-    out: str = "data/stats"
+    out: str
+    #: DVC metrics file of the statistics
+    metrics: str
 
 
 @dataclass(frozen=True)
 class TrainParams:
-    out: str = "data/model"
-    #: model preset (tiny, paper) or a YAML/JSON config file
-    config: str = "tiny"
-    max_steps: int = 120
+    out: str
+    #: model preset (tiny, small, paper) or a YAML/JSON config file
+    config: str
+    #: optimizer steps; null: the preset's own
+    max_steps: int | None
     #: DVCLive folder (metrics and loss curves for `dvc plots show`)
-    live: str = "dvclive"
+    live: str
 
 
 @dataclass(frozen=True)
 class EvaluateParams:
-    out: str = "data/evaluate"
-    max_hairstyles: int = 3
-    max_tokens: int = 2500
-    temperature: float = 0.0
-    seed: int = 0
+    out: str
+    #: DVC metrics file of the evaluation
+    metrics: str
+    max_hairstyles: int
+    max_tokens: int
+    temperature: float
+    seed: int
 
 
 @dataclass(frozen=True)
 class ExecutionParams:
     #: address of an existing Dask scheduler; null: a LocalCluster (or DASK_SCHEDULER_ADDRESS)
-    scheduler: str | None = None
+    scheduler: str | None
     #: LocalCluster worker processes; 0 = one per core; -1 = run in this process
-    workers: int = 0
+    workers: int
 
 
 @dataclass(frozen=True)
 class Params:
-    input: InputParams = field(default_factory=InputParams)
-    synthesize: SynthesizeParams = field(default_factory=SynthesizeParams)
-    extract: ExtractParams = field(default_factory=ExtractParams)
-    merge: MergeParams = field(default_factory=MergeParams)
-    split: SplitParams = field(default_factory=SplitParams)
-    units: UnitsParams = field(default_factory=UnitsParams)
-    gates: GatesParams = field(default_factory=GatesParams)
-    standardize: StandardizeParams = field(default_factory=StandardizeParams)
-    parameterize: ParameterizeParams = field(default_factory=ParameterizeParams)
-    shards: ShardsParams = field(default_factory=ShardsParams)
-    pointclouds: PointcloudsParams = field(default_factory=PointcloudsParams)
-    stats: StatsParams = field(default_factory=StatsParams)
-    train: TrainParams = field(default_factory=TrainParams)
-    evaluate: EvaluateParams = field(default_factory=EvaluateParams)
-    execution: ExecutionParams = field(default_factory=ExecutionParams)
+    input: InputParams
+    synthesize: SynthesizeParams
+    extract: ExtractParams
+    merge: MergeParams
+    split: SplitParams
+    units: UnitsParams
+    gates: GatesParams
+    standardize: StandardizeParams
+    parameterize: ParameterizeParams
+    shards: ShardsParams
+    pointclouds: PointcloudsParams
+    stats: StatsParams
+    train: TrainParams
+    evaluate: EvaluateParams
+    execution: ExecutionParams
 
     def replace(self, **sections: dict) -> Params:
         """A copy with keys of some sections changed: ``p.replace(gates={"max_points": 10})``."""
@@ -170,10 +190,15 @@ class Params:
         return dataclasses.replace(self, **changes)
 
     def hash(self, *sections: str) -> str:
-        """sha256 of the named sections (all that shape the data when none are named)."""
+        """sha256 of the named sections (all that shape the data when none are named);
+        the artifact paths (``PATH_KEYS``) do not count."""
         names = sections or DATA_SECTIONS
         blob = {
-            name: {k: v for k, v in dataclasses.asdict(getattr(self, name)).items() if k != "out"}
+            name: {
+                k: v
+                for k, v in dataclasses.asdict(getattr(self, name)).items()
+                if k not in PATH_KEYS
+            }
             for name in names
         }
         return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()[:16]
@@ -192,24 +217,42 @@ DATA_SECTIONS = (
 )
 
 
-def _section(cls, values: dict | None):
+def _read(path: Path) -> dict:
+    raw = yaml.safe_load(path.read_text()) if path.exists() else None
+    if raw is not None and not isinstance(raw, dict):
+        raise ValueError(f"{path}: a params file is a mapping of sections")
+    return raw or {}
+
+
+def _section(cls, name: str, defaults: dict, values: dict | None, where: Path):
     values = values or {}
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = set(values) - known
     if unknown:
-        raise ValueError(f"unknown params for {cls.__name__}: {sorted(unknown)}")
-    return cls(**values)
+        raise ValueError(f"{where}: unknown params in {name}: {sorted(unknown)}")
+    merged = {**defaults, **values}
+    missing = known - set(merged)
+    if missing:
+        raise ValueError(f"{PROJECT_PARAMS}: section {name} lacks {sorted(missing)}")
+    return cls(**merged)
 
 
 def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
-    """Read ``params.yaml``; missing sections and keys take the defaults above."""
+    """Read a params file over the project's defaults (:data:`PROJECT_PARAMS`)."""
     path = Path(path)
-    raw = yaml.safe_load(path.read_text()) if path.exists() else {}
-    raw = raw or {}
-    kwargs = {}
-    for f in dataclasses.fields(Params):
-        kwargs[f.name] = _section(f.default_factory, raw.get(f.name))  # type: ignore[misc]
+    base = _read(PROJECT_PARAMS)
+    raw = _read(path)
+    kwargs = {
+        name: _section(cls, name, base.get(name, {}), raw.get(name), path)
+        for name, cls in typing.get_type_hints(Params).items()
+    }
     unknown = set(raw) - set(kwargs)
     if unknown:
         raise ValueError(f"{path}: unknown sections {sorted(unknown)}")
     return Params(**kwargs)
+
+
+@functools.cache
+def default_params() -> Params:
+    """The project's params (``params.yaml`` at the project root)."""
+    return load_params(PROJECT_PARAMS)

@@ -33,27 +33,6 @@ class Identity:
     norm_scale: float
     norm_source: str
 
-    def row(self) -> dict:
-        return {
-            "hairstyle_id": self.hairstyle_id,
-            "source": self.source,
-            "source_sha256": self.source_sha256,
-            "norm_center": np.asarray(self.norm_center, dtype=np.float64),
-            "norm_scale": float(self.norm_scale),
-            "norm_source": self.norm_source,
-        }
-
-    @classmethod
-    def from_row(cls, row: dict) -> Identity:
-        return cls(
-            hairstyle_id=row["hairstyle_id"],
-            source=row["source"],
-            source_sha256=row["source_sha256"],
-            norm_center=np.asarray(row["norm_center"], dtype=np.float64),
-            norm_scale=float(row["norm_scale"]),
-            norm_source=row["norm_source"],
-        )
-
 
 @dataclass(frozen=True)
 class HairMesh:

@@ -96,3 +96,24 @@ def render_sheet(
     plt.close(fig)
     tmp.replace(out)
     return out
+
+
+#: colour of the head drawn for scale in previews
+HEAD_COLOR = (0.78, 0.74, 0.7)
+
+
+def render_characters(rows: Sequence[tuple], out: str | Path) -> Path:
+    """Hair meshes with a grey head for scale: rows of ``(label, vertices, faces,
+    face_group, (head_center (3,), head_radius))``; each group its own colour."""
+    import trimesh
+
+    sheet = []
+    for label, verts, faces, group, (center, radius) in rows:
+        head = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+        n = int(group.max()) + 1 if len(group) else 0
+        colors = np.vstack([card_colors(n), [HEAD_COLOR]])
+        v = np.vstack([verts, head.vertices + center])
+        f = np.vstack([faces, head.faces + len(verts)])
+        g = np.concatenate([group, np.full(len(head.faces), n)])
+        sheet.append((label, v, f, g, colors))
+    return render_sheet(sheet, out)

@@ -47,6 +47,13 @@ class CardCause(enum.StrEnum):
 CARD_CAUSES: tuple[CardCause, ...] = tuple(CardCause)
 
 
+class CardShape(enum.StrEnum):
+    """The original shape of a card's repeating unit (``card_shape`` of the shards)."""
+
+    DIAMOND = "diamond"
+    TRIANGLE = "triangle"
+
+
 class Status(enum.StrEnum):
     ACCEPTED = "accepted"
     REJECTED = "rejected"
@@ -193,19 +200,6 @@ POINTCLOUD_SCHEMA = _schema(
         pa.field("normals", pa.list_(pa.float32()), nullable=False),  # (10000, 3) flattened
     ],
 )
-
-SCHEMAS = {
-    s.metadata[META_SCHEMA_NAME].decode(): s
-    for s in (
-        HAIR_MESH_SCHEMA,
-        COMPONENTS_SCHEMA,
-        CARDS_SCHEMA,
-        HAIRSTYLE_SCHEMA,
-        PARAMETERIZED_SCHEMA,
-        REPORT_SCHEMA,
-        POINTCLOUD_SCHEMA,
-    )
-}
 
 
 class SchemaError(ValueError):

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+import schemas
+from pipeline import records as rec
 from pipeline.gltf import (
     MODE_TRIANGLES,
     Document,
@@ -29,6 +31,7 @@ from pipeline.gltf import (
 from pipeline.io import sha256_bytes
 from pipeline.params import ExtractParams
 from pipeline.records import HairMesh, Identity, Rejected, empty_stats
+from pipeline.runner import SourceFile, StageSpec, run_stage
 from schemas import NormSource, Reason
 
 log = logging.getLogger(__name__)
@@ -263,10 +266,23 @@ def extract_file(path: str | Path, source: str, p: ExtractParams, *, strict: boo
         )
 
 
-def main() -> None:
-    from pipeline.stage import run_stage
+def extract_source(src: SourceFile, p: ExtractParams) -> HairMesh | Rejected:
+    return extract_file(src.path, src.source, p)
 
-    run_stage(STAGE)
+
+SPEC = StageSpec(
+    name=STAGE,
+    upstream=None,
+    in_schema=None,
+    out_schema=schemas.HAIR_MESH_SCHEMA,
+    read=None,
+    write=rec.hair_meshes_to_table,
+    fn=extract_source,
+)
+
+
+def main() -> None:
+    run_stage(SPEC)
 
 
 if __name__ == "__main__":

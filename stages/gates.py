@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.cards import card_index
+import schemas
+from pipeline import records as rec
+from pipeline.arrays import card_index
 from pipeline.params import GatesParams
 from pipeline.records import Cards, Rejected, with_stats
+from pipeline.runner import StageSpec, run_stage
+from pipeline.shapes import unit_dims
 from schemas import Reason
-from stages.standardize import unit_dims
 
 STAGE = "gates"
 
@@ -34,10 +37,19 @@ def gate_cards(cards: Cards, p: GatesParams) -> Cards | Rejected:
     return cards
 
 
-def main() -> None:
-    from pipeline.stage import run_stage
+SPEC = StageSpec(
+    name=STAGE,
+    upstream="units",
+    in_schema=schemas.CARDS_SCHEMA,
+    out_schema=schemas.CARDS_SCHEMA,
+    read=rec.cards_from_table,
+    write=rec.cards_to_table,
+    fn=gate_cards,
+)
 
-    run_stage(STAGE)
+
+def main() -> None:
+    run_stage(SPEC)
 
 
 if __name__ == "__main__":

@@ -13,8 +13,12 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+import schemas
+from pipeline import records as rec
+from pipeline.arrays import rank_by_first
 from pipeline.params import MergeParams
 from pipeline.records import HairMesh, Rejected, with_stats
+from pipeline.runner import StageSpec, run_stage
 from schemas import Reason
 
 STAGE = "merge"
@@ -48,17 +52,6 @@ def close_pairs(vertices: np.ndarray, tolerance: float) -> np.ndarray:
         near = cand[(d * d).sum(axis=1) <= tolerance * tolerance]
         found.append(np.stack([order[near], order[near + k]], axis=1))
     return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
-
-
-def rank_by_first(labels: np.ndarray) -> np.ndarray:
-    """Relabel so that labels are numbered in order of their first occurrence.
-
-    Worked values: [5, 5, 2, 7, 2] -> [0, 0, 1, 2, 1].
-    """
-    _, first = np.unique(labels, return_index=True)
-    rank = np.empty(len(first), dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
-    return rank[labels]
 
 
 def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
@@ -172,10 +165,19 @@ def merge_mesh(mesh: HairMesh, p: MergeParams) -> HairMesh | Rejected:
     return with_stats(out, n_vertices=len(verts))
 
 
-def main() -> None:
-    from pipeline.stage import run_stage
+SPEC = StageSpec(
+    name=STAGE,
+    upstream="extract",
+    in_schema=schemas.HAIR_MESH_SCHEMA,
+    out_schema=schemas.HAIR_MESH_SCHEMA,
+    read=rec.hair_meshes_from_table,
+    write=rec.hair_meshes_to_table,
+    fn=merge_mesh,
+)
 
-    run_stage(STAGE)
+
+def main() -> None:
+    run_stage(SPEC)
 
 
 if __name__ == "__main__":

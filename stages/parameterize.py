@@ -11,12 +11,19 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from pipeline.cards import card_index, card_offsets, frames
+import schemas
+from pipeline import records as rec
+from pipeline.arrays import card_index, card_offsets
+from pipeline.frames import frames
 from pipeline.params import ParameterizeParams
 from pipeline.records import Cards, Hairstyle, with_stats
-from stages.standardize import standardize_cards
+from pipeline.runner import StageSpec, run_stage
+from pipeline.shapes import TRIANGLE_K
+from schemas import CardShape
 
 STAGE = "parameterize"
 
@@ -69,7 +76,8 @@ def assign_width(axis_a: np.ndarray, axis_b: np.ndarray, normals: np.ndarray):
 
 
 def parameterize_cards(cards: Cards, p: ParameterizeParams) -> Hairstyle:
-    cards = standardize_cards(cards)
+    if not cards.standardized:
+        raise ValueError("parameterize takes standardized cards (the standardize stage's)")
     perm, order = orient_and_order(
         cards.points, cards.card_length, anchor_percentile=p.anchor_percentile
     )
@@ -91,8 +99,8 @@ def parameterize_cards(cards: Cards, p: ParameterizeParams) -> Hairstyle:
         2,
         1,
     )
-    apex_side = np.where(k == 3, np.where(vote < 0, -1, 1) * axis_code, 0).astype(np.int8)
-    shapes = ["triangle" if kk == 3 else "diamond" for kk in k.tolist()]
+    apex_side = np.where(k == TRIANGLE_K, np.where(vote < 0, -1, 1) * axis_code, 0).astype(np.int8)
+    shapes = [CardShape.TRIANGLE if kk == TRIANGLE_K else CardShape.DIAMOND for kk in k.tolist()]
     out = Hairstyle(
         cards.ident, lengths, shapes, apex_side, pts, width, thickness, stats=cards.stats
     )
@@ -104,10 +112,19 @@ def parameterize_cards(cards: Cards, p: ParameterizeParams) -> Hairstyle:
     )
 
 
-def main() -> None:
-    from pipeline.stage import run_stage
+SPEC = StageSpec(
+    name=STAGE,
+    upstream="standardize",
+    in_schema=schemas.CARDS_SCHEMA,
+    out_schema=schemas.PARAMETERIZED_SCHEMA,
+    read=rec.cards_from_table,
+    write=functools.partial(rec.hairstyles_to_table, schema=schemas.PARAMETERIZED_SCHEMA),
+    fn=parameterize_cards,
+)
 
-    run_stage(STAGE)
+
+def main() -> None:
+    run_stage(SPEC)
 
 
 if __name__ == "__main__":

@@ -24,22 +24,15 @@ import pyarrow.parquet as pq
 
 import schemas
 from pipeline import records as rec
-from pipeline.io import (
-    atomic_path,
-    parquet_options,
-    read_report,
-    stage_parts,
-    write_json,
-    write_report,
-)
-from pipeline.params import Params, ShardsParams
+from pipeline.io import atomic_path, parquet_options, read_report, write_json, write_report
+from pipeline.layout import metrics_path, shard_path, shards_dir, stage_parts
+from pipeline.params import Params, ShardsParams, load_params
 from pipeline.records import report_row
 from schemas import META_PARAMS_HASH, Reason, Status
 
 log = logging.getLogger(__name__)
 
 STAGE = "shards"
-SHARDS_DIR = "shards"
 SPLITS = ("train", "val", "test")
 
 
@@ -83,8 +76,8 @@ def assign_splits(hashes: list[str], p: ShardsParams) -> list[str]:
 class ShardWriter:
     """Writes rows into size-capped shards, each under a temporary name until closed."""
 
-    def __init__(self, out_dir: Path, p: ShardsParams, metadata: dict[bytes, bytes]):
-        self.dir = out_dir
+    def __init__(self, root: Path, p: ShardsParams, metadata: dict[bytes, bytes]):
+        self.root = root
         self.p = p
         self.schema = schemas.HAIRSTYLE_SCHEMA.with_metadata(
             {**schemas.HAIRSTYLE_SCHEMA.metadata, **metadata}
@@ -96,7 +89,7 @@ class ShardWriter:
         self.paths: list[Path] = []
 
     def _open(self) -> None:
-        path = self.dir / f"shard-{self.index:05d}.parquet"
+        path = shard_path(self.root, self.index)
         self.tmp = atomic_path(path)
         self.writer = pq.ParquetWriter(self.tmp, self.schema, **parquet_options(self.schema))
         self.paths.append(path)
@@ -160,7 +153,7 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
     splits = assign_splits(kept_hashes, p)
 
     # pass 2: write shards in source order, straight from the Arrow columns
-    shard_dir = out_dir / SHARDS_DIR
+    shard_dir = shards_dir(out_dir)
     shard_dir.mkdir(parents=True, exist_ok=True)
     for old in shard_dir.glob("*.parquet"):
         old.unlink()
@@ -170,7 +163,7 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
         b"animehair.n_hairstyles": str(len(keep)).encode(),
         **{f"animehair.n_{s}".encode(): str(counts.get(s, 0)).encode() for s in SPLITS},
     }
-    writer = ShardWriter(shard_dir, p, meta)
+    writer = ShardWriter(out_dir, p, meta)
     report = read_report(param_dir)
     rank = {(pi, ri): n for n, (_s, pi, ri, _h, _i) in enumerate(entries)}
     n_points = 0
@@ -218,7 +211,7 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
     shard_paths = writer.close()
     write_report(report, out_dir)
     metrics = summarize(report, n_shards=len(shard_paths), n_points=n_points, split_counts=counts)
-    write_json(metrics, out_dir / "metrics.json")
+    write_json(metrics, metrics_path(out_dir))
     return metrics
 
 
@@ -241,12 +234,10 @@ def summarize(report: list[dict], *, n_shards: int, n_points: int, split_counts:
 
 
 def main() -> None:
-    from pipeline.params import load_params
-
     logging.basicConfig(level=logging.INFO)
     params = load_params()
     metrics = build_shards(params.parameterize.out, params.shards.out, params)
-    write_json(metrics, Path("metrics") / "shards.json")
+    write_json(metrics, params.shards.metrics)
 
 
 if __name__ == "__main__":

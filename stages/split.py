@@ -11,9 +11,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+import schemas
+from pipeline import records as rec
+from pipeline.arrays import rank_by_first
 from pipeline.params import SplitParams
 from pipeline.records import Components, HairMesh, with_stats
-from stages.merge import rank_by_first
+from pipeline.runner import StageSpec, run_stage
 
 STAGE = "split"
 
@@ -86,10 +89,19 @@ def split_components(mesh: HairMesh, p: SplitParams | None = None) -> Components
     return with_stats(out, n_components=len(watertight), n_watertight=int(watertight.sum()))
 
 
-def main() -> None:
-    from pipeline.stage import run_stage
+SPEC = StageSpec(
+    name=STAGE,
+    upstream="merge",
+    in_schema=schemas.HAIR_MESH_SCHEMA,
+    out_schema=schemas.COMPONENTS_SCHEMA,
+    read=rec.hair_meshes_from_table,
+    write=rec.components_to_table,
+    fn=split_components,
+)
 
-    run_stage(STAGE)
+
+def main() -> None:
+    run_stage(SPEC)
 
 
 if __name__ == "__main__":

@@ -10,47 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
-from pipeline.cards import card_index
+import schemas
+from pipeline import records as rec
+from pipeline.arrays import card_index
 from pipeline.params import StandardizeParams
 from pipeline.records import Cards
+from pipeline.runner import StageSpec, run_stage
+from pipeline.shapes import triangles_to_diamonds
 
 STAGE = "standardize"
-
-
-def triangles_to_diamonds(
-    points: np.ndarray, axis_b: np.ndarray, point_k: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Base midpoint and the reflected diagonal of every triangle ring.
-
-    The centroid of a triangle ring lies a third of the height above the base:
-    ``centroid = midpoint + height / 3``, so ``midpoint = centroid - axis_b / 3``.
-
-    Parameters
-    ----------
-    points : (p, 3) float64
-        Ring centroids.
-    axis_b : (p, 3) float64
-        Base-midpoint-to-apex vectors (zero on apex points).
-    point_k : (p,) int
-        Ring size of each point's card.
-
-    Returns
-    -------
-    points, axis_b : (p, 3) float64 each, unchanged where k != 3
-    """
-    tri = (point_k == 3)[:, None]
-    return np.where(tri, points - axis_b / 3.0, points), np.where(tri, 2.0 * axis_b, axis_b)
-
-
-def unit_dims(axis_a: np.ndarray, axis_b: np.ndarray, point_k: np.ndarray, *, standardized: bool):
-    """Lengths of the two diagonals of each (standardized) unit, (p,) each."""
-    la = np.linalg.norm(axis_a, axis=1)
-    lb = np.linalg.norm(axis_b, axis=1)
-    if not standardized:
-        lb = np.where(point_k == 3, 2.0 * lb, lb)
-    return la, lb
 
 
 def standardize_cards(cards: Cards, p: StandardizeParams | None = None) -> Cards:
@@ -61,10 +29,19 @@ def standardize_cards(cards: Cards, p: StandardizeParams | None = None) -> Cards
     return dataclasses.replace(cards, points=points, axis_b=axis_b, standardized=True)
 
 
-def main() -> None:
-    from pipeline.stage import run_stage
+SPEC = StageSpec(
+    name=STAGE,
+    upstream="gates",
+    in_schema=schemas.CARDS_SCHEMA,
+    out_schema=schemas.CARDS_SCHEMA,
+    read=rec.cards_from_table,
+    write=rec.cards_to_table,
+    fn=standardize_cards,
+)
 
-    run_stage(STAGE)
+
+def main() -> None:
+    run_stage(SPEC)
 
 
 if __name__ == "__main__":

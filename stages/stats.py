@@ -16,6 +16,8 @@ import numpy as np
 
 import schemas
 from pipeline.io import atomic_path, write_json
+from pipeline.layout import report_path, shard_files
+from pipeline.params import load_params
 
 log = logging.getLogger(__name__)
 
@@ -26,14 +28,9 @@ POINT_ATTRS = ("x", "y", "z", "width", "thickness")
 HIST_BINS = 40
 
 
-def _shard_files(shard_dir: Path) -> list[Path]:
-    direct = sorted(shard_dir.glob("shard-*.parquet"))
-    return direct or sorted((shard_dir / "shards").glob("shard-*.parquet"))
-
-
 def collect(shard_dir: str | Path) -> dict[str, np.ndarray]:
     """Value arrays of every statistic, streaming one row group at a time."""
-    files = _shard_files(Path(shard_dir))
+    files = shard_files(shard_dir)
     acc: dict[str, list] = {
         k: [] for k in (*POINT_ATTRS, "cards", "points", "card_points", "length")
     }
@@ -195,15 +192,11 @@ def compute_stats(
 
 
 def main() -> None:
-    from pipeline.params import load_params
-
     logging.basicConfig(level=logging.INFO)
     params = load_params()
-    shards = Path(params.shards.out)
-    summary = compute_stats(
-        shards / "shards", report=shards / "report.parquet", plot_dir=params.stats.out
-    )
-    write_json(summary, Path("metrics") / "stats.json")
+    shards = params.shards.out
+    summary = compute_stats(shards, report=report_path(shards), plot_dir=params.stats.out)
+    write_json(summary, params.stats.metrics)
     log.info("\n%s", format_table(summary))
 
 

@@ -22,8 +22,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+import schemas
+from pipeline import records as rec
 from pipeline.params import UnitsParams
 from pipeline.records import Cards, Components, with_stats
+from pipeline.runner import StageSpec, run_stage
 from schemas import CARD_CAUSES, CardCause
 
 STAGE = "units"
@@ -355,10 +358,19 @@ def find_units(comps: Components, p: UnitsParams) -> Cards:
     )
 
 
-def main() -> None:
-    from pipeline.stage import run_stage
+SPEC = StageSpec(
+    name=STAGE,
+    upstream="split",
+    in_schema=schemas.COMPONENTS_SCHEMA,
+    out_schema=schemas.CARDS_SCHEMA,
+    read=rec.components_from_table,
+    write=rec.cards_to_table,
+    fn=find_units,
+)
 
-    run_stage(STAGE)
+
+def main() -> None:
+    run_stage(SPEC)
 
 
 if __name__ == "__main__":

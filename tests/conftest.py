@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.params import Params
+from pipeline.params import Params, default_params
 from stages.synthesize import KINDS, synthesize
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,7 +28,7 @@ def in_process(params: Params) -> Params:
 
 
 def small_params(n: int = N_TEST, seed: int = 7) -> Params:
-    p = Params()
+    p = default_params()
     shares = {f"share_{k}": 1.0 / n for k in KINDS}
     p = p.replace(
         synthesize={"n": n, "seed": seed, **shares},

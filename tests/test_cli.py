@@ -11,7 +11,8 @@ import pyarrow.parquet as pq
 import trimesh
 
 from pipeline.cli import main
-from pipeline.io import read_report, stage_parts
+from pipeline.io import read_report
+from pipeline.layout import stage_parts
 
 BIN = Path(sys.executable).parent
 

@@ -132,9 +132,7 @@ def test_two_builds_are_byte_identical(corpus, built, params, tmp_path):
 
 
 def test_dask_local_cluster_gives_identical_shards(corpus, built, params, tmp_path):
-    from pipeline.params import ExecutionParams
-
-    dask_params = params.__class__(**{**params.__dict__, "execution": ExecutionParams(workers=2)})
+    dask_params = params.replace(execution={"workers": 2})
     out = tmp_path / "dask"
     build(corpus, out, dask_params)
     assert _hashes(out) == _hashes(built)
@@ -147,9 +145,9 @@ def test_copied_and_retextured_files_are_duplicates(corpus, params, tmp_path):
     folder.mkdir()
     shutil.copy(corpus / src, folder / "a_original.vrm")
     shutil.copy(corpus / src, folder / "b_copy.vrm")
-    from stages.synthesize import _retexture
+    from stages.synthesize.vrm import retexture
 
-    (folder / "c_recoloured.vrm").write_bytes(_retexture((corpus / src).read_bytes(), seed=(1, 2)))
+    (folder / "c_recoloured.vrm").write_bytes(retexture((corpus / src).read_bytes(), seed=(1, 2)))
     out = tmp_path / "out"
     build(folder, out, params, pointclouds=False)
     report = _report(out)

@@ -57,12 +57,16 @@ def test_padding_does_not_change_the_loss_of_a_sample():
     alone = collate([s[0]])
     padded = collate(s)
     assert (padded.kind[0] == PAD).any() or len(s[0].seq) == padded.kind.shape[1]
-    _, l_alone = model(alone)
+    logits_a, l_alone = model(alone)
     logits_b, _ = model(padded)
-    logits_a, _ = model(alone)
-    n = logits_a["x"].shape[0]
-    torch.testing.assert_close(logits_a["x"], logits_b["x"][:n], rtol=1e-4, atol=1e-4)
-    assert torch.isfinite(l_alone)
+    # every head's outputs for the first sample are the same alone and padded in a batch
+    for head in ("x", "y", "z", "width", "thickness", "mos", "eos"):
+        n = logits_a[head].shape[0]
+        torch.testing.assert_close(logits_a[head], logits_b[head][:n], rtol=1e-4, atol=1e-4)
+    # and so is its loss: the mean over a batch of the sample twice
+    twice = collate([s[0], s[0]])
+    _, l_twice = model(twice)
+    torch.testing.assert_close(l_twice, l_alone, rtol=1e-5, atol=1e-5)
 
 
 def test_one_batch_overfits():

@@ -5,15 +5,9 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from pipeline.cards import (
-    NORMAL_SMOOTHNESS,
-    _first_normals,
-    build_mesh,
-    card_offsets,
-    frames,
-    solve_normals,
-    tangents,
-)
+from pipeline.arrays import card_offsets
+from pipeline.cards import build_mesh
+from pipeline.frames import NORMAL_SMOOTHNESS, _first_normals, frames, solve_normals, tangents
 from stages.merge import merge_vertices
 from stages.split import split_components
 from stages.units import analyze_cards
@@ -114,7 +108,16 @@ def test_round_trip_points_mesh_points():
     assert sorted(res["card_length"]) == sorted(lengths)
     got = res["points"]
     # every original point is a ring centre (orientation of the walk may differ)
-    d = np.linalg.norm(got[:, None] - pts[None], axis=2).min(1)
-    assert d.max() < 1e-12
+    dist = np.linalg.norm(got[:, None] - pts[None], axis=2)
+    assert dist.min(1).max() < 1e-12
+    # the measured diagonals are the rebuilt frame's axes, scaled by width and thickness
+    src = dist.argmin(1)
     fr = frames(pts, lengths)
-    assert np.isfinite(fr.psi).all()
+    a, b = res["axis_a"], res["axis_b"]
+    om = fr.omega[src]
+    a_is_width = np.abs((a * om).sum(1)) > np.abs((b * om).sum(1))
+    wa, wb = np.where(a_is_width[:, None], a, b), np.where(a_is_width[:, None], b, a)
+    np.testing.assert_allclose(np.abs(np.einsum("pi,pi->p", wa, fr.omega[src])), w[src], atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.einsum("pi,pi->p", wb, fr.psi[src])), t[src], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(wa, axis=1), w[src], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(wb, axis=1), t[src], atol=1e-12)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import struct
 
@@ -11,17 +12,20 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.gltf import GlbWriter, humanoid_nodes, load_document, world_matrices
-from pipeline.io import read_report, stage_parts
-from pipeline.params import ExtractParams
+from pipeline.glb import GlbWriter
+from pipeline.gltf import humanoid_nodes, load_document, world_matrices
+from pipeline.io import read_report
+from pipeline.layout import stage_parts
+from pipeline.params import default_params
 from pipeline.records import HairMesh, Rejected, hair_meshes_from_table
-from pipeline.stage import run_extract
+from pipeline.runner import run_files
 from schemas import HAIR_MESH_SCHEMA, read_table
+from stages.extract import SPEC as EXTRACT
 from stages.extract import extract_file
 from tests.conftest import REAL_FILES
 from tests.truth import load_truths
 
-P = ExtractParams()
+P = default_params().extract
 
 
 def _hair_files(corpus):
@@ -79,7 +83,7 @@ def test_bad_files_get_their_reason_and_the_run_goes_on(corpus, params, tmp_path
     (folder / "random.vrm").write_bytes(np.random.default_rng(0).bytes(3000))
     (folder / "empty.gltf").write_bytes(b"")
     (folder / "notjson.gltf").write_text("{ not json")
-    out = run_extract(params.replace(input={"dir": str(folder)}), tmp_path / "out")
+    out = run_files(params.replace(input={"dir": str(folder)}), tmp_path / "out", [EXTRACT])
     rows = {r["source"]: r for r in read_report(out)}
     assert set(rows) == {"truncated.glb", "random.vrm", "empty.gltf", "notjson.gltf"}
     assert {r["reason"] for r in rows.values()} == {"unreadable"}
@@ -151,7 +155,7 @@ def test_vertex_cap_and_oversized_accessors_are_rejected_before_reading(tmp_path
     w, doc = _tiny_gltf(TRI, [0, 1, 2])
     path = tmp_path / "cap.glb"
     path.write_bytes(w.finish(doc))
-    out = extract_file(path, path.name, ExtractParams(max_vertices=2))
+    out = extract_file(path, path.name, dataclasses.replace(P, max_vertices=2))
     assert isinstance(out, Rejected) and out.reason == "invalid_geometry" and "cap" in out.message
     doc["accessors"] = [dict(a) for a in w.accessors]
     w2, doc2 = _tiny_gltf(TRI, [0, 1, 2])

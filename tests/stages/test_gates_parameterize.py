@@ -6,12 +6,14 @@ import dataclasses
 
 import numpy as np
 
-from pipeline.cards import build_mesh, frames
-from pipeline.params import GatesParams, ParameterizeParams
+from pipeline.cards import build_mesh
+from pipeline.frames import frames
+from pipeline.params import default_params
 from pipeline.records import Cards, Identity, Rejected, empty_stats
+from pipeline.shapes import triangles_to_diamonds
 from stages.gates import gate_cards
 from stages.parameterize import assign_width, orient_and_order, parameterize_cards
-from stages.standardize import triangles_to_diamonds
+from stages.standardize import standardize_cards
 
 IDENT = Identity("h0", "x", "0" * 64, np.zeros(3), 1.0, "hair")
 
@@ -30,7 +32,7 @@ def _cards(width=0.02, n_cards=3, n=10, recall=1.0):
 
 
 def test_gates_in_order():
-    p = GatesParams()
+    p = default_params().gates
     assert isinstance(gate_cards(_cards(), p), Cards)
     assert gate_cards(_cards(recall=0.97), p).reason == "low_recall"
     assert gate_cards(_cards(width=0.2), p).reason == "outlier_width_thickness"
@@ -86,7 +88,7 @@ def test_triangle_cards_rebuild_as_triangles():
     base = ring[:, 2] - ring[:, 0]
     height = ring[:, 1] - (ring[:, 0] + ring[:, 2]) / 2
     cards = Cards(IDENT, np.array([15]), np.array([3]), centroid, base, height, stats=empty_stats())
-    h = parameterize_cards(cards, ParameterizeParams())
+    h = parameterize_cards(standardize_cards(cards), default_params().parameterize)
     np.testing.assert_allclose(h.points, pts, atol=1e-12)
     np.testing.assert_allclose(h.width, w, atol=1e-12)
     np.testing.assert_allclose(h.thickness, t, atol=1e-12)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.params import Params
+from pipeline.params import default_params
 from stages.extract import extract_file
 from stages.merge import clean_faces, merge_vertices, merge_vertices_pymeshlab
 from stages.split import face_components
 
 
 def test_seams_weld_and_match_pymeshlab(corpus):
-    p = Params()
+    p = default_params()
     for name in ("vroid_00001.vrm", "vroid_00002.vrm"):
         mesh = extract_file(corpus / name, name, p.extract)
         v, f = merge_vertices(mesh.vertices, mesh.faces, tolerance=p.merge.tolerance)
@@ -50,7 +50,7 @@ def _components_oracle(faces):
 
 
 def test_components_equal_union_find_oracle(corpus):
-    p = Params()
+    p = default_params()
     mesh = extract_file(corpus / "vroid_00003.vrm", "x", p.extract)
     v, f = merge_vertices(mesh.vertices, mesh.faces, tolerance=p.merge.tolerance)
     comp, _ = face_components(f, len(v))

@@ -5,15 +5,10 @@ from __future__ import annotations
 import hashlib
 import json
 
+from pipeline.build import render_preview
 from pipeline.gltf import load_document
-from stages.synthesize import (
-    BODY_NAME,
-    HAIR_NODE,
-    HAIRBACK_NAME,
-    corpus_plan,
-    render_preview,
-    synthesize,
-)
+from stages.synthesize import Kind, corpus_plan, synthesize
+from stages.synthesize.vrm import BODY_NAME, HAIR_NODE, HAIRBACK_NAME
 from tests.conftest import small_params
 
 
@@ -72,17 +67,17 @@ def test_preview_renders(corpus, tmp_path):
     names = [
         json.loads(p.read_text())["file"]
         for p in sorted(corpus.glob("*.truth.json"))
-        if json.loads(p.read_text())["kind"] == "clean"
+        if json.loads(p.read_text())["kind"] == Kind.CLEAN
     ][:2]
-    out = render_preview(corpus, names, tmp_path / "preview.png")
+    out = render_preview(corpus, names, tmp_path / "preview.png", small_params())
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
 
 
 def test_stage_skips_when_input_is_real_data(tmp_path):
-    from pipeline.params import Params
+    from pipeline.params import default_params
     from stages.synthesize import main
 
-    p = Params().replace(
+    p = default_params().replace(
         input={"dir": str(tmp_path / "real")}, synthesize={"out": str(tmp_path / "c")}
     )
     main(p)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.cards import build_mesh
-from pipeline.params import Params
+from pipeline.params import default_params
 from pipeline.records import HairMesh, Identity
 from schemas import CARD_CAUSES
 from stages.extract import extract_file
@@ -204,21 +204,12 @@ def _oracle_card(verts, faces, watertight, min_rings=3):
     return "valid", np.array(centres)
 
 
-def test_vectorized_walk_equals_the_loop_oracle(corpus, real_vroid):
-    """Every component of a clean, a defective and a real character: same cause, same rings."""
-    p = Params()
-    files = [
-        corpus / "vroid_00001.vrm",
-        real_vroid / "hair_HairSample_Male.vrm",
-        real_vroid / "hair_Vita.vrm",
-    ]
-    files += [
-        f
-        for f in sorted(corpus.glob("*.vrm"))
-        if "low_recall" in f.with_suffix(".truth.json").read_text()
-    ][:1]
+def _assert_walk_equals_oracle(paths) -> None:
+    """Every component of each file: the vectorized walk's cause and rings equal the loop
+    oracle's."""
+    p = default_params()
     names = ("valid", *(c.value for c in CARD_CAUSES))
-    for path in files:
+    for path in paths:
         comps = split_components(merge_mesh(extract_file(path, path.name, p.extract), p.merge))
         res = analyze_cards(
             comps.vertices, comps.faces, comps.face_component, comps.component_watertight
@@ -235,11 +226,29 @@ def test_vectorized_walk_equals_the_loop_oracle(corpus, real_vroid):
                 got = res["points"][offsets[valid_seen] : offsets[valid_seen + 1]]
                 np.testing.assert_allclose(got, centres, atol=1e-12)
                 valid_seen += 1
+        assert valid_seen == len(res["card_length"]), path.name
+
+
+def test_vectorized_walk_equals_the_loop_oracle_on_generated_files(corpus):
+    """A clean and a defective (low recall) generated character; runs without ../shared."""
+    defective = [
+        f
+        for f in sorted(corpus.glob("*.vrm"))
+        if "low_recall" in f.with_suffix(".truth.json").read_text()
+    ][:1]
+    assert defective
+    _assert_walk_equals_oracle([corpus / "vroid_00001.vrm", *defective])
+
+
+def test_vectorized_walk_equals_the_loop_oracle_on_real_files(real_vroid):
+    _assert_walk_equals_oracle(
+        [real_vroid / "hair_HairSample_Male.vrm", real_vroid / "hair_Vita.vrm"]
+    )
 
 
 @pytest.fixture(scope="module")
 def real_units(real_vroid):
-    p = Params()
+    p = default_params()
     out = {}
     for name in REAL_FILES:
         mesh = extract_file(real_vroid / name, name, p.extract)

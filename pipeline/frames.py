@@ -1,0 +1,176 @@
+"""Per-point frames of control-point cards: tangents and the smooth solved normals.
+
+The reconstruction frame of DESIGN section 5: tangent by a five-point stencil, normals
+from one banded solve over all cards of a hairstyle, width direction omega = n and
+thickness direction psi = n x tau. Cards are one concatenated array of points plus
+``lengths`` (see :mod:`pipeline.arrays`); a card's points run root to tip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solveh_banded
+
+from pipeline.arrays import card_index, card_offsets, normalize
+
+#: smoothness weight of the normal solve (paper, supplementary C)
+NORMAL_SMOOTHNESS = 1.0
+#: points of a card used for the PCA that fixes its first normal
+PCA_POINTS = 5
+#: five-point stencil of the tangent (forward orientation: root -> tip)
+TANGENT_STENCIL = np.array([1.0 / 12.0, -2.0 / 3.0, 0.0, 2.0 / 3.0, -1.0 / 12.0])
+
+
+def tangents(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Unit tangents by the five-point stencil, window clamped at the card ends.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    lengths : (c,) int
+
+    Returns
+    -------
+    tau : (p, 3) float64
+        Pointing from root to tip; zero for single-point cards.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    card = card_index(lengths)
+    start = card_offsets(lengths)[card]
+    end = start + np.asarray(lengths, dtype=np.int64)[card] - 1
+    idx = np.arange(len(points))[:, None] + np.arange(-2, 3)[None, :]  # (p, 5)
+    idx = np.clip(idx, start[:, None], end[:, None])
+    tau = np.einsum("k,pkd->pd", TANGENT_STENCIL, points[idx])
+    return normalize(tau)
+
+
+def _first_normals(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """PCA normal of each card's first points, signed by the turn of its first bend.
+
+    Returns
+    -------
+    n1 : (c, 3) float64
+    """
+    lengths = np.asarray(lengths, dtype=np.int64)
+    offsets = card_offsets(lengths)
+    c = len(lengths)
+    m = np.minimum(lengths, PCA_POINTS)
+    idx = offsets[:, None] + np.minimum(
+        np.arange(PCA_POINTS)[None, :], np.maximum(m - 1, 0)[:, None]
+    )
+    pts = points[idx]  # (c, 5, 3), the last point repeated on short cards
+    valid = np.arange(PCA_POINTS)[None, :] < m[:, None]
+    w = valid[..., None].astype(np.float64)
+    mean = (pts * w).sum(1) / np.maximum(m, 1)[:, None]
+    centred = (pts - mean[:, None, :]) * w
+    cov = np.einsum("cki,ckj->cij", centred, centred)
+    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
+    n1 = vecs[:, :, 0]
+    # sign: along the binormal of the first bend, so that it is geometric, not solver noise
+    d1 = pts[:, 1] - pts[:, 0]
+    d2 = pts[:, np.minimum(2, PCA_POINTS - 1)] - pts[:, 1]
+    turn = np.cross(d1, d2)
+    sign = np.where(np.einsum("ci,ci->c", n1, turn) < 0, -1.0, 1.0)
+    n1 = n1 * sign[:, None]
+    # cards of one or two points: any direction perpendicular to the first segment
+    fallback = np.cross(normalize(d1), np.array([0.0, 1.0, 0.0]))
+    fallback = np.where(
+        np.linalg.norm(fallback, axis=1, keepdims=True) > 1e-6,
+        fallback,
+        np.array([1.0, 0.0, 0.0]),
+    )
+    n1 = np.where((lengths < 3)[:, None], normalize(fallback), n1)
+    return n1 if c else np.zeros((0, 3))
+
+
+def solve_normals(
+    points: np.ndarray, lengths: np.ndarray, *, smoothness: float = NORMAL_SMOOTHNESS
+) -> np.ndarray:
+    """Smooth normals of all cards in one sparse (banded) solve (DESIGN section 5).
+
+    Minimizes ``sum n_i^T D_i n_i + lambda sum ||n_i - n_{i+1}||^2`` with
+    ``D_i = d_prev d_prev^T + d_next d_next^T``; the block-tridiagonal system has
+    ``A[i][i] = D_i + 2 lambda I`` and ``A[i][i+1] = A[i+1][i] = -lambda I``. The first
+    normal of each card is fixed from PCA of its first points; all other normals of all
+    cards are one block-diagonal system.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    lengths : (c,) int
+    smoothness : float
+        lambda.
+
+    Returns
+    -------
+    normals : (p, 3) float64, unit length
+    """
+    points = np.asarray(points, dtype=np.float64)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    p = len(points)
+    if p == 0:
+        return np.zeros((0, 3))
+    card = card_index(lengths)
+    offsets = card_offsets(lengths)
+    first = np.zeros(p, dtype=bool)
+    first[offsets[lengths > 0]] = True
+    last = np.zeros(p, dtype=bool)
+    last[(offsets + lengths - 1)[lengths > 0]] = True
+
+    d_prev = np.zeros((p, 3))
+    d_prev[1:] = points[1:] - points[:-1]
+    d_prev[first] = 0.0
+    d_next = np.zeros((p, 3))
+    d_next[:-1] = points[:-1] - points[1:]
+    d_next[last] = 0.0
+    dmat = np.einsum("pi,pj->pij", d_prev, d_prev) + np.einsum("pi,pj->pij", d_next, d_next)
+
+    n1 = _first_normals(points, lengths)
+    normals = np.zeros((p, 3))
+    normals[first] = n1[card[first]]
+
+    unknown = ~first
+    if unknown.any():
+        idx = np.nonzero(unknown)[0]  # points solved for, in order
+        q = len(idx)
+        lam = float(smoothness)
+        # A is symmetric positive definite (PSD D_i plus lambda times a positive definite
+        # path Laplacian) and banded: 3x3 blocks on the diagonal, -lambda I one block off.
+        # Upper band storage for a banded Cholesky solve, ab[5 + i - j, j] = A[i, j]:
+        #   row 5: block diagonals; rows 4, 3: the blocks' upper off-diagonals;
+        #   row 2: -lambda between the same coordinate of consecutive points of one card.
+        d = dmat[idx]  # (q, 3, 3)
+        ab = np.zeros((6, 3 * q))
+        ab[5] = (np.diagonal(d, axis1=1, axis2=2) + 2.0 * lam).ravel()
+        ab[4, 1::3] = d[:, 0, 1]
+        ab[4, 2::3] = d[:, 1, 2]
+        ab[3, 2::3] = d[:, 0, 2]
+        linked = np.diff(idx) == 1  # consecutive unknowns that are neighbours on a card
+        ab[2, 3:] = np.repeat(np.where(linked, -lam, 0.0), 3)
+        # right-hand side: the fixed first normal couples into the second point
+        uidx = np.full(p, -1, dtype=np.int64)
+        uidx[idx] = np.arange(q)
+        rhs = np.zeros((q, 3))
+        second = np.nonzero(first[:-1] & ~last[:-1])[0] + 1
+        rhs[uidx[second]] = lam * normals[second - 1]
+        normals[idx] = solveh_banded(ab, rhs.ravel(), check_finite=False).reshape(q, 3)
+    return normalize(normals)
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Per-point reconstruction frame: width direction omega and thickness direction psi."""
+
+    tangent: np.ndarray  # (p, 3)
+    omega: np.ndarray  # (p, 3)
+    psi: np.ndarray  # (p, 3)
+
+
+def frames(points: np.ndarray, lengths: np.ndarray) -> Frames:
+    """omega_i = n_i (solved normal), psi_i = n_i x tau_i, both unit length."""
+    tau = tangents(points, lengths)
+    n = solve_normals(points, lengths)
+    psi = normalize(np.cross(n, tau))
+    return Frames(tangent=tau, omega=n, psi=psi)

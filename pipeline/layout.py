@@ -1,0 +1,96 @@
+"""Where every artifact lives inside its folder: the one place that knows file names.
+
+Stage folders (``params.yaml``: ``<stage>.out``)::
+
+    STAGE/parts/part-00000.parquet     one part per input partition
+    STAGE/report.parquet               every rejection so far
+
+A shards folder (the ``shards`` stage's out, or ``animehair build``'s OUT)::
+
+    ROOT/shards/shard-00000.parquet    accepted hairstyles
+    ROOT/report.parquet                one row per input file
+    ROOT/metrics.json                  counts by status and reason
+    ROOT/pointclouds/                  (build only; DVC keeps them in pointclouds.out)
+
+A point-cloud folder holds ``cloud-SSSSS-GGGGG.parquet``: the clouds of row group G of
+shard S, rows in the shard's order.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+PARTS_DIR = "parts"
+REPORT_FILE = "report.parquet"
+METRICS_FILE = "metrics.json"
+SHARDS_DIR = "shards"
+POINTCLOUDS_DIR = "pointclouds"
+MODEL_FILE = "model.safetensors"
+
+
+def part_path(stage_dir: str | Path, index: int) -> Path:
+    return Path(stage_dir) / PARTS_DIR / f"part-{index:05d}.parquet"
+
+
+def stage_parts(stage_dir: str | Path) -> list[Path]:
+    """The part files of a stage artifact, in index order."""
+    return sorted((Path(stage_dir) / PARTS_DIR).glob("part-*.parquet"))
+
+
+def report_path(folder: str | Path) -> Path:
+    return Path(folder) / REPORT_FILE
+
+
+def metrics_path(folder: str | Path) -> Path:
+    return Path(folder) / METRICS_FILE
+
+
+def shards_dir(root: str | Path) -> Path:
+    """The folder of shard files of a shards root."""
+    return Path(root) / SHARDS_DIR
+
+
+def shard_path(root: str | Path, index: int) -> Path:
+    return shards_dir(root) / f"shard-{index:05d}.parquet"
+
+
+def shard_files(root: str | Path) -> list[Path]:
+    """Shard files of a shards root, in order.
+
+    ``root`` is the folder holding ``shards/`` (a build's OUT or ``data/shards``); the
+    folder of shard files itself is accepted too, so users may name either.
+    """
+    root = Path(root)
+    nested = sorted(shards_dir(root).glob("shard-*.parquet"))
+    return nested or sorted(root.glob("shard-*.parquet"))
+
+
+def shards_root(path: str | Path) -> Path:
+    """The shards root of a path that names it or its ``shards/`` folder."""
+    path = Path(path)
+    if path.name == SHARDS_DIR and not shards_dir(path).is_dir():
+        return path.parent
+    return path
+
+
+def cloud_path(cloud_dir: str | Path, shard_index: int, row_group: int) -> Path:
+    """File of the point clouds of one shard row group (readers pair them by this name)."""
+    return Path(cloud_dir) / f"cloud-{shard_index:05d}-{row_group:05d}.parquet"
+
+
+def cloud_files(cloud_dir: str | Path) -> list[Path]:
+    return sorted(Path(cloud_dir).glob("cloud-*.parquet"))
+
+
+def default_clouds(shards: str | Path) -> Path:
+    """The point clouds beside a shards root: ROOT/pointclouds (a build) or a sibling
+    ``pointclouds`` folder (``data/shards`` -> ``data/pointclouds``)."""
+    root = shards_root(shards)
+    for cand in (root / POINTCLOUDS_DIR, root.parent / POINTCLOUDS_DIR):
+        if cand.is_dir():
+            return cand
+    raise FileNotFoundError(f"no point clouds found beside {shards}; pass --pointclouds")
+
+
+def model_path(model_dir: str | Path) -> Path:
+    return Path(model_dir) / MODEL_FILE

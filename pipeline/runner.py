@@ -1,0 +1,160 @@
+"""Running per-hairstyle stages: over DVC artifacts part by part, or chained in memory.
+
+A per-hairstyle stage is a pure function ``record -> record | Rejected`` plus the
+:class:`StageSpec` its module declares (``SPEC``): its upstream, schemas and the
+reader / writer of its records. This runner knows no stage by name; it maps a spec over
+its upstream artifact's parts (one output part per input part, same index) for
+``python -m stages.<name>``, or chains several specs in memory per partition of input
+files (``animehair build``). Either way the report rows of rejected files travel with the
+artifact (``report.parquet``: every rejection so far).
+
+The first stage of a chain reads input files: its spec has ``upstream=None`` and its
+function takes a :class:`SourceFile`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import pyarrow as pa
+
+import schemas
+from pipeline.executor import map_tasks
+from pipeline.io import input_files, read_report, reset_dir, write_report, write_table
+from pipeline.layout import part_path, stage_parts
+from pipeline.params import Params, load_params
+from pipeline.records import Rejected, rejected_row
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    """One input file: its path and its name relative to the input folder."""
+
+    path: Path
+    source: str
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """What a per-hairstyle stage is, for the runner.
+
+    ``fn(record, section)`` gets the stage's own params section (``params.<name>``).
+    ``upstream`` names the params section whose ``out`` is the input artifact, or None
+    for the stage that reads the input files (``in_schema`` and ``read`` unused then).
+    """
+
+    name: str
+    upstream: str | None
+    in_schema: pa.Schema | None
+    out_schema: pa.Schema
+    read: Callable[[pa.Table], list] | None
+    write: Callable[[Sequence], pa.Table]
+    fn: Callable
+
+
+def apply_chain(record, specs: Sequence[StageSpec], params: Params):
+    """Run one record through ``specs`` in order; stops at the first rejection."""
+    for spec in specs:
+        if isinstance(record, Rejected):
+            return record
+        record = spec.fn(record, getattr(params, spec.name))
+    return record
+
+
+def _kept_and_rejected(outputs) -> tuple[list, list[dict]]:
+    kept = [o for o in outputs if not isinstance(o, Rejected)]
+    return kept, [rejected_row(o) for o in outputs if isinstance(o, Rejected)]
+
+
+# ------------------------------------------------------------------ partition tasks
+
+
+@dataclass(frozen=True)
+class FileTask:
+    """A partition of input files through a chain that starts at the file-reading stage."""
+
+    root: str
+    files: tuple[str, ...]
+    out: str
+    params: Params
+    specs: tuple[StageSpec, ...]
+
+
+def file_part(task: FileTask) -> list[dict]:
+    """One partition of input files through the task's chain; returns its report rows."""
+    outputs = [
+        apply_chain(SourceFile(Path(task.root) / f, f), task.specs, task.params) for f in task.files
+    ]
+    kept, rows = _kept_and_rejected(outputs)
+    write_table(task.specs[-1].write(kept), task.out)
+    return rows
+
+
+@dataclass(frozen=True)
+class PartTask:
+    """One upstream part through one stage."""
+
+    spec: StageSpec
+    src: str
+    out: str
+    params: Params
+
+
+def stage_part(task: PartTask) -> list[dict]:
+    spec = task.spec
+    table = schemas.read_table(task.src, spec.in_schema)
+    section = getattr(task.params, spec.name)
+    kept, rows = _kept_and_rejected([spec.fn(r, section) for r in spec.read(table)])
+    write_table(spec.write(kept), task.out)
+    return rows
+
+
+def partitions(files: list[str], size: int) -> list[tuple[str, ...]]:
+    """Consecutive, deterministic partitions of the sorted input list."""
+    return [tuple(files[i : i + size]) for i in range(0, len(files), size)] or [()]
+
+
+def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -> Path:
+    """Every input file through ``specs``, one output part per partition; the report
+    holds the rejects."""
+    root = params.input.dir
+    out_dir = reset_dir(out_dir)
+    files = input_files(root)
+    tasks = [
+        FileTask(str(root), part, str(part_path(out_dir, i)), params, tuple(specs))
+        for i, part in enumerate(partitions(files, params.extract.partition_size))
+    ]
+    desc = "+".join(s.name for s in specs[:1]) + ("..." if len(specs) > 1 else "")
+    rows = map_tasks(file_part, tasks, execution=params.execution, desc=desc)
+    write_report([r for part in rows for r in part], out_dir)
+    log.info("%s: %d files, %d rejected", desc, len(files), sum(len(p) for p in rows))
+    return out_dir
+
+
+def run_parts(spec: StageSpec, params: Params, src_dir: str | Path, out_dir: str | Path) -> Path:
+    """One stage over every part of its upstream artifact."""
+    src_dir = Path(src_dir)
+    out_dir = reset_dir(out_dir)
+    tasks = [
+        PartTask(spec, str(p), str(part_path(out_dir, i)), params)
+        for i, p in enumerate(stage_parts(src_dir))
+    ]
+    rows = map_tasks(stage_part, tasks, execution=params.execution, desc=spec.name)
+    write_report(read_report(src_dir) + [r for part in rows for r in part], out_dir)
+    return out_dir
+
+
+def run_stage(spec: StageSpec, params: Params | None = None) -> Path:
+    """``python -m stages.<name>``: the stage's artifact from its upstream's, paths from
+    ``params.yaml``."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    params = params or load_params()
+    out = getattr(params, spec.name).out
+    if spec.upstream is None:
+        return run_files(params, out, [spec])
+    return run_parts(spec, params, getattr(params, spec.upstream).out, out)

@@ -1,0 +1,208 @@
+"""The embedded corpus: seeded VRoid-style characters with ground truth (DESIGN section 8).
+
+Each character is a ``.vrm`` (GLB with VRM 1.0 ``VRMC_vrm`` or VRM 0.x ``VRM``) holding a
+body mesh, a ``HairBack`` scalp cap and a ``Hair001`` node whose primitives are the
+hair cards, plus ``<name>.truth.json`` with what a correct pipeline must find.
+
+- :mod:`.design`: the skeleton and the cards as control points;
+- :mod:`.defects`: the character kinds and how each breaks its cards;
+- :mod:`.tubes`: control points -> tube meshes with UV seams;
+- :mod:`.vrm`: the VRM/GLB file;
+- :mod:`.truth`: the expected outcome.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.params import GatesParams, Params, SynthesizeParams, load_params
+from schemas import Reason, Status
+from stages.synthesize.defects import KINDS, Kind, apply_defects, break_topology
+from stages.synthesize.design import (
+    BODY_HEIGHT,
+    HEAD_CENTER,
+    HEAD_RADIUS,
+    Character,
+    design_hairstyle,
+)
+from stages.synthesize.truth import PAPER_GATES, expected
+from stages.synthesize.tubes import build_hair, uv_seam
+from stages.synthesize.vrm import (
+    HAIR_MATERIALS,
+    body_mesh,
+    retexture,
+    rot_y180,
+    scalp_cap,
+    write_vrm,
+)
+
+__all__ = ["KINDS", "Kind", "corpus_plan", "synthesize", "synthesize_character"]
+
+log = logging.getLogger(__name__)
+
+#: kinds rejected for what the file is, not for its cards: their expected reason
+FILE_LEVEL = {
+    Kind.TRUNCATED: Reason.UNREADABLE,
+    Kind.RANDOM_BYTES: Reason.UNREADABLE,
+    Kind.NO_HAIR: Reason.NO_HAIR,
+    Kind.NAN: Reason.INVALID_GEOMETRY,
+}
+
+
+def design_character(rng, index: int, kind: Kind, p: SynthesizeParams) -> Character:
+    height = float(rng.uniform(1.45, 1.75))
+    scale = height / BODY_HEIGHT
+    char = Character(name=f"vroid_{index:05d}", kind=kind, height=height)
+    char.vrm0 = bool(rng.random() < p.share_vrm0)
+    char.skinned = bool(rng.random() < p.share_skinned)
+    if kind == Kind.NO_HAIR:
+        return char
+    n_cards = 145 if kind == Kind.TOO_MANY_POINTS else int(rng.integers(25, 100))
+    char.cards = design_hairstyle(rng, scale, n_cards=n_cards, tri_share=float(rng.uniform(0, 0.5)))
+    if kind == Kind.TOO_MANY_POINTS:
+        for d in char.cards:  # long enough cards for > 6000 points in all
+            if len(d.points) < 45:
+                n = 45
+                s = np.linspace(0, 1, n)
+                src = np.linspace(0, 1, len(d.points))
+                d.points = np.stack([np.interp(s, src, d.points[:, i]) for i in range(3)], 1)
+                d.width = np.interp(s, src, d.width)
+                d.thickness = np.interp(s, src, d.thickness)
+    else:  # keep clean characters inside the point budget, as curated data is
+        while sum(len(d.points) for d in char.cards) > 5500:
+            char.cards.pop(int(np.argmax([len(d.points) for d in char.cards])))
+    apply_defects(rng, char.cards, kind, scale)
+    return char
+
+
+def synthesize_character(
+    index: int, kind: Kind, p: SynthesizeParams, gates: GatesParams = PAPER_GATES
+) -> tuple[bytes, dict]:
+    """One character file and its truth."""
+    rng = np.random.default_rng([p.seed, index])
+    char = design_character(rng, index, kind, p)
+    scale = char.height / BODY_HEIGHT
+    body = body_mesh(scale)
+    cap = scalp_cap(scale)
+    texture = b"\x89PNG\r\n\x1a\n" + rng.bytes(256)
+    hair_parts = []
+    hair = None
+    if char.cards:
+        center0 = np.array([0.0, 0.8 * scale, 0.0])
+        hair = break_topology(char.cards, build_hair(char.cards, center0))
+        verts, faces, uv = uv_seam(hair)
+        n_mat = int(rng.integers(1, 4))
+        mat_of_card = rng.integers(0, n_mat, size=len(char.cards))
+        face_mat = mat_of_card[hair.face_card]
+        for m in range(n_mat):
+            f = faces[face_mat == m]
+            if len(f) == 0:
+                continue
+            used, inverse = np.unique(f, return_inverse=True)
+            prim_v = verts[used].copy()
+            if kind == Kind.NAN and m == 0:
+                prim_v[len(prim_v) // 2] = np.nan
+            hair_parts.append((HAIR_MATERIALS[m], (prim_v, inverse.reshape(-1, 3), uv[used])))
+    data, facts = write_vrm(char, hair_parts, body, cap, texture)
+    pts = facts["world_points"]
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(0), pts.max(0)
+    center = (lo + hi) / 2
+    nscale = 1.0 / float((hi - lo).max())
+    canonical_center = rot_y180(center) if char.vrm0 else center  # the frame facing +z
+    truth: dict = {
+        "file": f"{char.name}.vrm",
+        "kind": kind,
+        "vrm_version": "0.x" if char.vrm0 else "1.0",
+        "skinned": char.skinned,
+        "norm_center": canonical_center.tolist(),
+        "norm_scale": nscale,
+        "head_center": ((HEAD_CENTER * scale - canonical_center) * nscale).tolist(),
+        "head_radius": HEAD_RADIUS * scale * nscale,
+    }
+    if kind == Kind.TRUNCATED:
+        data = data[: len(data) * 3 // 5]
+    elif kind == Kind.RANDOM_BYTES:
+        data = rng.bytes(4096)
+    if kind in FILE_LEVEL:
+        truth.update(status=Status.REJECTED, reason=FILE_LEVEL[kind], cards=[])
+    else:
+        truth.update(expected(char, char.cards, hair, center, nscale, gates))
+    truth["n_hair_triangles"] = int(len(hair.faces)) if hair is not None else 0
+    return data, truth
+
+
+def corpus_plan(p: SynthesizeParams) -> list[Kind]:
+    """Kind of each character: ``round(share * n)`` of each defect kind, the rest clean,
+    in an order shuffled by the seed."""
+    counts = {k: int(np.floor(getattr(p, f"share_{k}") * p.n + 0.5)) for k in KINDS}
+    while sum(counts.values()) > p.n:  # shares summing past 1: trim the largest
+        counts[max(counts, key=counts.get)] -= 1
+    kinds = [k for k in KINDS for _ in range(counts[k])]
+    kinds += [Kind.CLEAN] * (p.n - len(kinds))
+    order = np.random.default_rng([p.seed, 2**31 - 1]).permutation(p.n)
+    return [kinds[i] for i in order]
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
+def synthesize(
+    out: str | Path, p: SynthesizeParams, gates: GatesParams = PAPER_GATES
+) -> list[dict]:
+    """Write the corpus to ``out``; returns the truths.
+
+    The truth's expected status is the one under ``gates`` (the default thresholds, not
+    whatever params.yaml says, so that the corpus does not change with the gates).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = corpus_plan(p)
+    truths = []
+    originals: list[tuple[bytes, dict]] = []
+    for i, kind in enumerate(plan):
+        if kind == Kind.DUPLICATE and originals:
+            # the same hair geometry as an earlier clean character, re-textured
+            src_data, src_truth = originals[
+                int(np.random.default_rng([p.seed, i]).integers(len(originals)))
+            ]
+            data = retexture(src_data, seed=(p.seed, i))
+            truth = {
+                **src_truth,
+                "file": f"vroid_{i:05d}.vrm",
+                "kind": Kind.DUPLICATE,
+                "status": Status.REJECTED,
+                "reason": Reason.DUPLICATE,
+                "duplicate_of": src_truth["file"],
+            }
+        else:
+            data, truth = synthesize_character(
+                i, Kind.CLEAN if kind == Kind.DUPLICATE else kind, p, gates
+            )
+            if truth["status"] == Status.ACCEPTED:
+                originals.append((data, truth))
+        truth["sha256"] = hashlib.sha256(data).hexdigest()
+        name = f"vroid_{i:05d}"
+        _atomic_write(out / f"{name}.vrm", data)
+        _atomic_write(out / f"{name}.truth.json", json.dumps(truth, sort_keys=True).encode())
+        truths.append(truth)
+    return truths
+
+
+def main(params: Params | None = None) -> None:
+    params = params or load_params()
+    out = Path(params.synthesize.out)
+    if Path(params.input.dir).resolve() != out.resolve():
+        # real data configured: nothing to synthesize
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "SKIPPED").write_text(f"input.dir is {params.input.dir}; no corpus synthesized\n")
+        return
+    synthesize(out, params.synthesize)

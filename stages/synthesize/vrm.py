@@ -1,0 +1,225 @@
+"""Writing a character as VRM: skeleton nodes, body, scalp cap and hair primitives.
+
+VRM 1.0 (``VRMC_vrm``) or VRM 0.x (``VRM``, the character turned to face -z). Skinned
+hair carries a bogus node transform that readers must ignore; unskinned hair carries a
+real one that readers must apply.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from pipeline.glb import GlbWriter
+from pipeline.gltf import node_matrix
+from stages.synthesize.design import BODY_HEIGHT, HEAD_CENTER, HEAD_RADIUS, SKELETON, Character
+
+BODY_NAME = "N00_000_00_Body_00_SKIN"
+HAIRBACK_NAME = "N00_000_00_HairBack_00_HAIR"
+HAIR_NODE = "Hair001"
+#: hair materials as VRoid names them
+HAIR_MATERIALS = [f"N00_000_Hair_00_HAIR_0{i} (Instance)" for i in (1, 2, 3)]
+
+
+def body_mesh(scale: float):
+    import trimesh
+
+    parts = [
+        trimesh.creation.icosphere(subdivisions=2, radius=HEAD_RADIUS * 0.97),
+        trimesh.creation.box(extents=(0.3, 0.45, 0.18)),
+        trimesh.creation.cylinder(radius=0.05, height=1.3, sections=10),  # arms, T-pose
+        trimesh.creation.cylinder(radius=0.065, height=0.85, sections=10),
+        trimesh.creation.cylinder(radius=0.065, height=0.85, sections=10),
+        trimesh.creation.box(extents=(0.1, 0.06, 0.24)),
+        trimesh.creation.box(extents=(0.1, 0.06, 0.24)),
+        trimesh.creation.cylinder(radius=0.04, height=0.12, sections=10),  # neck
+    ]
+    moves = [
+        HEAD_CENTER - [0, 0.005, 0],
+        [0.0, 1.12, 0.0],
+        [0.0, 1.30, 0.0],
+        [0.09, 0.46, 0.0],
+        [-0.09, 0.46, 0.0],
+        [0.09, 0.03, 0.03],
+        [-0.09, 0.03, 0.03],
+        [0.0, 1.34, 0.0],
+    ]
+    parts[2].apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    for i in (3, 4, 7):  # legs and neck stand along y
+        parts[i].apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    for part, move in zip(parts, moves, strict=True):
+        part.apply_translation(move)
+    body = trimesh.util.concatenate(parts)
+    return body.vertices * scale, body.faces.astype(np.int64)
+
+
+def scalp_cap(scale: float):
+    import trimesh
+
+    cap = trimesh.creation.icosphere(subdivisions=3, radius=HEAD_RADIUS * 1.03)
+    keep = cap.vertices[cap.faces].mean(1)[:, 1] > -0.02
+    cap = trimesh.Trimesh(cap.vertices, cap.faces[keep], process=False)
+    cap.remove_unreferenced_vertices()
+    return (cap.vertices + HEAD_CENTER) * scale, cap.faces.astype(np.int64)
+
+
+def rot_y180(x: np.ndarray) -> np.ndarray:
+    return x * np.array([-1.0, 1.0, -1.0])
+
+
+def skeleton_world(scale: float) -> dict[str, np.ndarray]:
+    return {name: np.array(pos) * scale for name, _, _, pos in SKELETON}
+
+
+def write_vrm(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[bytes, dict]:
+    """Assemble the VRM; returns the bytes and facts the truth needs."""
+    w = GlbWriter()
+    scale = char.height / BODY_HEIGHT
+    joints = skeleton_world(scale)
+    turn = rot_y180 if char.vrm0 else (lambda a: a)
+    nodes: list[dict] = []
+    index = {name: i for i, (name, *_rest) in enumerate(SKELETON)}
+    for name, parent, _bone, _pos in SKELETON:
+        world = turn(joints[name])
+        local = world - (turn(joints[parent]) if parent else 0.0)
+        node = {"name": name, "translation": [float(v) for v in local]}
+        kids = [index[n] for n, par, *_ in SKELETON if par == name]
+        if kids:
+            node["children"] = kids
+        nodes.append(node)
+
+    image_view = w.add_view(texture)
+    doc: dict = {
+        "asset": {"version": "2.0", "generator": "animehair synthesize"},
+        "images": [{"bufferView": image_view, "mimeType": "image/png", "name": "hair_tex"}],
+        "samplers": [{}],
+        "textures": [{"source": 0, "sampler": 0}],
+        "materials": [],
+        "meshes": [],
+    }
+
+    def material(name: str) -> int:
+        doc["materials"].append(
+            {"name": name, "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}
+        )
+        return len(doc["materials"]) - 1
+
+    def primitive(verts, faces, mat, uv=None, skin_joint=None):
+        attrs = {"POSITION": w.add_accessor(verts.astype(np.float32), "VEC3", target=34962)}
+        if uv is not None:
+            attrs["TEXCOORD_0"] = w.add_accessor(uv.astype(np.float32), "VEC2", target=34962)
+        if skin_joint is not None:
+            j = np.zeros((len(verts), 4), dtype=np.uint8)
+            j[:, 0] = skin_joint
+            wt = np.zeros((len(verts), 4), dtype=np.float32)
+            wt[:, 0] = 1.0
+            attrs["JOINTS_0"] = w.add_accessor(j, "VEC4", target=34962)
+            attrs["WEIGHTS_0"] = w.add_accessor(wt, "VEC4", target=34962)
+        ind = w.add_accessor(faces.astype(np.uint32).reshape(-1, 1), "SCALAR", target=34963)
+        return {"attributes": attrs, "indices": ind, "material": mat, "mode": 4}
+
+    scene_nodes = [index["Root"]]
+
+    def add_mesh(name: str, verts: np.ndarray, faces: np.ndarray) -> None:
+        prim = primitive(turn(verts), faces, material(f"{name} (Instance)"))
+        doc["meshes"].append({"name": name, "primitives": [prim]})
+        nodes.append({"name": name, "mesh": len(doc["meshes"]) - 1})
+        scene_nodes.append(len(nodes) - 1)
+
+    bv, bf = body
+    cv, cf = cap
+    add_mesh(BODY_NAME, bv, bf)
+    add_mesh(HAIRBACK_NAME, cv, cf)
+
+    if hair_parts:
+        head_joint = index["J_Bip_C_Head"]
+        hair_node: dict = {"name": HAIR_NODE, "mesh": 2}
+        if char.skinned:
+            # bind pose = the stored positions; the node's own transform must be ignored
+            hair_node["skin"] = 0
+            hair_node["translation"] = [0.0, 3.0, 0.0]
+            inv_bind = np.stack(
+                [np.linalg.inv(_translation(turn(joints[n]))).T.ravel() for n, *_ in SKELETON]
+            ).astype(np.float32)
+            doc["skins"] = [
+                {
+                    "joints": list(range(len(SKELETON))),
+                    "inverseBindMatrices": w.add_accessor(inv_bind, "MAT4"),
+                }
+            ]
+            to_local = np.eye(4)
+        else:
+            # an unskinned node transform that extract must apply
+            hair_node["translation"] = [0.0, float(1.2 * scale), 0.0]
+            hair_node["rotation"] = [0.0, float(np.sin(0.1)), 0.0, float(np.cos(0.1))]
+            to_local = np.linalg.inv(node_matrix(hair_node))
+        prims = []
+        for mat_name, (verts, faces, uv) in hair_parts:
+            world = turn(verts)
+            local = world @ to_local[:3, :3].T + to_local[:3, 3]
+            prims.append(
+                primitive(
+                    local,
+                    faces,
+                    material(mat_name),
+                    uv,
+                    skin_joint=head_joint if char.skinned else None,
+                )
+            )
+        doc["meshes"].append({"name": "Hair001.baked", "primitives": prims})
+        nodes.append(hair_node)
+        scene_nodes.append(len(nodes) - 1)
+
+    doc["nodes"] = nodes
+    doc["scenes"] = [{"nodes": scene_nodes}]
+    doc["scene"] = 0
+    if char.vrm0:
+        doc["extensionsUsed"] = ["VRM"]
+        doc["extensions"] = {
+            "VRM": {
+                "specVersion": "0.0",
+                "humanoid": {
+                    "humanBones": [
+                        {"bone": bone, "node": index[name], "useDefaultValues": True}
+                        for name, _, bone, _ in SKELETON
+                        if bone
+                    ]
+                },
+            }
+        }
+    else:
+        doc["extensionsUsed"] = ["VRMC_vrm"]
+        doc["extensions"] = {
+            "VRMC_vrm": {
+                "specVersion": "1.0",
+                "humanoid": {
+                    "humanBones": {
+                        bone: {"node": index[name]} for name, _, bone, _ in SKELETON if bone
+                    }
+                },
+            }
+        }
+    all_world = [turn(bv), turn(cv), np.array([turn(joints[n]) for n, *_ in SKELETON])]
+    all_world += [turn(v) for _, (v, _, _) in hair_parts]
+    return w.finish(doc), {"world_points": np.concatenate(all_world)}
+
+
+def _translation(t: np.ndarray) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = t
+    return m
+
+
+def retexture(data: bytes, *, seed) -> bytes:
+    """Same GLB with other texture bytes (a recoloured character)."""
+    from pipeline.gltf import load_document
+
+    doc = load_document("x.glb", data)
+    view = doc.json["bufferViews"][doc.json["images"][0]["bufferView"]]
+    start = 20 + len(json.dumps(doc.json, separators=(",", ":"), sort_keys=True).encode())
+    start += -start % 4 + 8 + view["byteOffset"]
+    rng = np.random.default_rng(list(seed))
+    new = bytearray(data)
+    new[start + 8 : start + view["byteLength"]] = rng.bytes(view["byteLength"] - 8)
+    return bytes(new)

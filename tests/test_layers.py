@@ -1,0 +1,147 @@
+"""Imports point one way (DESIGN section 2): schemas <- library <- stages, model <- entry points.
+
+- ``schemas`` imports no project module;
+- the library (``pipeline.*`` but the entry points) imports only schemas and itself;
+- a stage (``stages.<name>``, a package counting as one stage) imports schemas, the
+  library and itself, never another stage and never ``model`` (except ``stages.train``
+  and ``stages.evaluate``, which call into the model);
+- ``model`` imports schemas, the library and itself, never a stage;
+- the entry points (``pipeline.cli``, ``pipeline.build``) may import anything.
+
+Every import counts, function-local ones too.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO
+from tests.imports import direct_imports, project_modules
+
+ENTRY_POINTS = ("pipeline.cli", "pipeline.build")
+#: stages that are the model's DVC stages
+MODEL_STAGES = ("stages.train", "stages.evaluate")
+
+
+def layer(module: str) -> str:
+    if module in ENTRY_POINTS:
+        return "entry"
+    top = module.split(".")[0]
+    if top == "pipeline":
+        return "library"
+    return top  # schemas, stages, model
+
+
+def stage_of(module: str) -> str:
+    """``stages.synthesize.design`` -> ``stages.synthesize``; ``stages`` itself -> ``stages``."""
+    return ".".join(module.split(".")[:2])
+
+
+def allowed(src: str, dst: str) -> bool:
+    a, b = layer(src), layer(dst)
+    if a == "entry":
+        return True
+    if b == "schemas":
+        return True
+    if a == "schemas":
+        return False
+    if a == "library":
+        return b == "library"
+    if a == "model":
+        return b in ("library", "model")
+    if a == "stages":
+        if b == "library":
+            return True
+        if b == "model":
+            return stage_of(src) in MODEL_STAGES
+        # the stages package itself (an empty __init__) is shared; stages never import
+        # each other
+        return dst == "stages" or stage_of(src) == stage_of(dst)
+    return False
+
+
+def violations(root: Path) -> list[str]:
+    out = []
+    for module in project_modules(root):
+        for target, line in direct_imports(root, module):
+            if not allowed(module, target):
+                path = root.joinpath(*module.split("."))
+                out.append(f"{path}:{line}: {module} ({layer(module)}) imports {target}")
+    return out
+
+
+def test_imports_point_one_way():
+    assert violations(REPO) == []
+
+
+def test_package_inits_of_the_layers_hold_no_code():
+    """Empty package inits run nothing, so no stage needs them as a DVC dep."""
+    for pkg in ("pipeline", "stages", "model"):
+        assert (REPO / pkg / "__init__.py").read_text().strip() == "", pkg
+
+
+def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        path = tmp_path / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    for pkg in ("schemas", "pipeline", "stages", "model"):
+        (tmp_path / pkg).mkdir(exist_ok=True)
+        (tmp_path / pkg / "__init__.py").touch()
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    ("files", "culprit"),
+    [
+        # sideways between stages, hidden inside a function
+        (
+            {
+                "stages/a.py": "def main():\n    from stages.b import f\n",
+                "stages/b.py": "def f(): pass\n",
+            },
+            "stages.a (stages) imports stages.b",
+        ),
+        # the library reaching up into a stage
+        (
+            {"pipeline/lib.py": "import stages.b\n", "stages/b.py": ""},
+            "pipeline.lib (library) imports stages.b",
+        ),
+        # the model reaching into a stage
+        (
+            {"model/m.py": "from stages import b\n", "stages/b.py": ""},
+            "model.m (model) imports stages.b",
+        ),
+        # a stage that is not train/evaluate calling into the model
+        (
+            {"stages/a.py": "from model.m import x\n", "model/m.py": "x = 1\n"},
+            "stages.a (stages) imports model.m",
+        ),
+        # schemas importing the library
+        (
+            {"schemas/__init__.py": "from pipeline import lib\n", "pipeline/lib.py": ""},
+            "schemas (schemas) imports pipeline.lib",
+        ),
+    ],
+)
+def test_a_planted_violation_is_found(tmp_path, files, culprit):
+    found = violations(_tree(tmp_path, files))
+    assert any(culprit in v for v in found), found
+
+
+def test_allowed_imports_are_not_flagged(tmp_path):
+    root = _tree(
+        tmp_path,
+        {
+            "pipeline/cli.py": "import stages.a\nimport model.m\n",
+            "stages/a.py": "import pipeline.lib\nimport schemas\n",
+            "stages/train.py": "from model.m import x\n",
+            "stages/pkg/__init__.py": "from stages.pkg import part\n",
+            "stages/pkg/part.py": "",
+            "model/m.py": "from pipeline import lib\nx = 1\n",
+            "pipeline/lib.py": "import schemas\n",
+        },
+    )
+    assert violations(root) == []
