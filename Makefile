@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: repro test install libusb clean-venv
+.PHONY: repro test install libusb clean-venv gpu-wheels
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -31,3 +31,12 @@ test: install
 
 clean-venv:
 	rm -rf $(VENV)
+
+# Wheels the GPU machine's image lacks (Python 3.12), for benchmarks/gpu_run.sh: carry .whl.
+GPU_WHEELS := trimesh==5.2.5 dask==2026.11.0 distributed==2026.11.0 partd==1.4.2 \
+  locket==1.0.0 tblib==3.2.2 zict==3.0.0 tornado==6.6.2
+gpu-wheels: | $(PY)
+	grep -qx '/.whl/' .git/info/exclude || echo '/.whl/' >> .git/info/exclude
+	$(PY) -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
+	  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+	  --platform manylinux2014_x86_64 --platform any -d .whl $(GPU_WHEELS)

@@ -6,6 +6,7 @@ stages:
     deps:
     - pipeline/arrays.py
     - pipeline/cards.py
+    - pipeline/executor.py
     - pipeline/frames.py
     - pipeline/glb.py
     - pipeline/gltf.py
@@ -66,6 +67,7 @@ stages:
     params:
     - merge.tolerance
     - merge.min_face_area
+    - merge.max_cell_vertices
     outs:
     - ${merge.out}
   split:
@@ -171,6 +173,7 @@ stages:
     - extract.partition_size
     - merge.tolerance
     - merge.min_face_area
+    - merge.max_cell_vertices
     - units.min_rings
     - gates.min_recall
     - gates.max_width_thickness

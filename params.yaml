@@ -31,6 +31,7 @@ merge:
   out: data/merge
   tolerance: 1.0e-06
   min_face_area: 1.0e-14
+  max_cell_vertices: 64
 
 split:
   out: data/split
@@ -73,6 +74,7 @@ stats:
 execution:
   scheduler: null
   workers: 0
+  memory_limit: 1GiB
 
 train:
   out: data/model

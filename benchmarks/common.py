@@ -33,7 +33,8 @@ def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
             if f.name.startswith("share_") and f.name not in ("share_vrm0", "share_skinned")
         }
         p = dataclasses.replace(p, **zero)
-    synthesize(out, p)
+    execution = default_params().execution  # a LocalCluster of one worker per core
+    synthesize(out, p, execution=execution)
     (out / "DONE").write_text("ok\n")
     return out
 

@@ -24,7 +24,7 @@ from benchmarks.common import parser
 from model import condition
 from model.config import paper, tiny
 from model.data import Sample, collate
-from model.network import HairTransformer, parameter_count
+from model.network import HairTransformer, LossWeights, parameter_count
 from model.tokenizer import build_sequence
 
 
@@ -75,7 +75,7 @@ def measure(model, batch, *, steps: int, precision: str) -> tuple[float, float]:
     for i in range(steps + 1):
         t0 = time.perf_counter()
         with ctx:
-            _, loss = model(batch)
+            _, loss = model(batch, LossWeights(40.0, 2000.0))
         loss.backward()
         model.zero_grad(set_to_none=True)
         if i:

@@ -1,4 +1,9 @@
-"""Model and training configurations (frozen dataclasses; named presets)."""
+"""Model and training configurations (frozen dataclasses; named presets).
+
+The presets are the one place a model or training number is written: every field a
+preset sets has no default here. A YAML/JSON config file names the preset it starts
+from (``preset: small``) and overrides keys below it.
+"""
 
 from __future__ import annotations
 
@@ -15,29 +20,35 @@ from model.tokenizer import TokenizerConfig
 class ConditionConfig:
     """Perceiver-style point-cloud encoder (Michelangelo-like, trained from scratch)."""
 
-    n_latents: int = 32
-    width: int = 128
-    n_heads: int = 4
-    n_self_layers: int = 1
-    n_frequencies: int = 8
+    n_latents: int
+    width: int
+    n_heads: int
+    n_self_layers: int
+    #: Fourier frequencies of the point and normal coordinates
+    n_frequencies: int
     #: cloud points fed to the encoder (a seeded subsample of the stored 10,000)
-    n_points: int = 4096
+    n_points: int
     #: optional path to encoder weights the user supplies (safetensors); never downloaded
     pretrained: str | None = None
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    d_model: int = 128
-    n_layers: int = 2
-    n_heads: int = 4
+    d_model: int
+    n_layers: int
+    n_heads: int
+    #: hidden size of the cascaded decoders' and the MOS/EOS heads' 2-layer MLPs
+    decoder_hidden: int
+    condition: ConditionConfig
+    #: Fourier frequencies of each attribute's ordinal value added to the point encoder
+    #: (0: the paper's lookup tables alone)
+    ordinal_frequencies: int
+    #: the pooled condition added to every token's input too (else only the prefix)
+    global_condition: bool = False
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
     attr_dim: int = 16
-    #: hidden size of the cascaded decoders' 2-layer MLPs (paper: the model width)
-    decoder_hidden: int = 128
     dropout: float = 0.0
-    condition: ConditionConfig = field(default_factory=ConditionConfig)
     tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
 
     def to_dict(self) -> dict:
@@ -53,22 +64,28 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    model: ModelConfig = field(default_factory=ModelConfig)
-    lr: float = 1e-4
+    model: ModelConfig
+    lr: float
+    batch_size: int
+    grad_accum: int
+    max_steps: int
+    warmup_steps: int
+    eval_every: int
+    checkpoint_every: int
+    #: standard deviation, in levels, of the ordinal targets (0: one-hot)
+    label_sigma: float
+    #: "auto": bf16 autocast on CUDA where supported and on CPUs with AMX, else fp32
+    precision: str = "auto"
     weight_decay: float = 0.01
     betas: tuple[float, float] = (0.9, 0.95)
-    batch_size: int = 4
-    grad_accum: int = 1
     grad_clip: float = 1.0
-    max_steps: int = 200
-    warmup_steps: int = 20
-    #: "auto": bf16 autocast on CUDA where supported (and on CPUs with AMX), else fp32
-    precision: str = "auto"
-    mos_pos_weight: float = 1.0
-    eos_pos_weight: float = 1.0
-    eval_every: int = 50
+    #: positive weights of the MOS / EOS losses (the official code's: one MOS per card,
+    #: one EOS per 1-6K tokens is otherwise never learned at a 0.5 threshold)
+    mos_pos_weight: float = 40.0
+    eos_pos_weight: float = 2000.0
+    #: the learning rate decays to this fraction of ``lr`` (cosine)
+    min_lr_ratio: float = 0.1
     eval_batches: int = 4
-    checkpoint_every: int = 100
     seed: int = 0
     #: hairstyles held in memory for length bucketing
     bucket_size: int = 64
@@ -87,22 +104,55 @@ class TrainConfig:
 
 
 def tiny() -> TrainConfig:
-    """Trains in minutes on 2 CPU cores (the DVC `train` stage and CI)."""
+    """Trains in minutes on 2 CPU cores (the DVC ``train`` stage and CI)."""
     model = ModelConfig(
         d_model=128,
         n_layers=2,
         n_heads=4,
         decoder_hidden=128,
-        condition=ConditionConfig(n_latents=32, width=128, n_points=1024),
+        ordinal_frequencies=8,
+        global_condition=True,
+        condition=ConditionConfig(
+            n_latents=32, width=128, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=1024
+        ),
+    )
+    return TrainConfig(
+        model=model,
+        lr=2e-3,
+        batch_size=4,
+        grad_accum=1,
+        max_steps=300,
+        warmup_steps=20,
+        eval_every=50,
+        checkpoint_every=100,
+        label_sigma=0.0,
+    )
+
+
+def small() -> TrainConfig:
+    """Learns the distribution of a 1,000-character corpus in 30 minutes on 2 CPU cores
+    (``python -m benchmarks.learn``)."""
+    model = ModelConfig(
+        d_model=256,
+        n_layers=4,
+        n_heads=4,
+        decoder_hidden=256,
+        ordinal_frequencies=8,
+        global_condition=True,
+        condition=ConditionConfig(
+            n_latents=64, width=192, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=2048
+        ),
     )
     return TrainConfig(
         model=model,
         lr=1e-3,
         batch_size=4,
-        max_steps=150,
-        warmup_steps=10,
-        eval_every=25,
-        checkpoint_every=50,
+        grad_accum=1,
+        max_steps=4000,
+        warmup_steps=100,
+        eval_every=200,
+        checkpoint_every=500,
+        label_sigma=1.0,
     )
 
 
@@ -113,6 +163,8 @@ def paper() -> TrainConfig:
         n_layers=6,
         n_heads=12,
         decoder_hidden=768,
+        ordinal_frequencies=8,
+        global_condition=True,
         condition=ConditionConfig(
             n_latents=256, width=768, n_heads=12, n_self_layers=4, n_frequencies=8, n_points=4096
         ),
@@ -126,10 +178,11 @@ def paper() -> TrainConfig:
         warmup_steps=2000,
         eval_every=2000,
         checkpoint_every=5000,
+        label_sigma=1.0,
     )
 
 
-PRESETS = {"tiny": tiny, "paper": paper}
+PRESETS = {"tiny": tiny, "small": small, "paper": paper}
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -140,10 +193,9 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 def load_config(name_or_path: str, overrides: dict | None = None) -> TrainConfig:
-    """A preset name (``tiny``, ``paper``) or a YAML/JSON file, with optional nested overrides.
-
-    A file may name ``preset:`` to start from and override any key below it.
-    """
+    """A preset name (``tiny``, ``small``, ``paper``) or a YAML/JSON file, with optional
+    nested overrides. A file may name ``preset:`` to start from and override any key below
+    it."""
     if name_or_path in PRESETS:
         base = PRESETS[name_or_path]().to_dict()
     else:

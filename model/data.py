@@ -68,23 +68,36 @@ class ShardDataset(IterableDataset):
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
-    def _my_units(self) -> list:
+    def _slots(self) -> tuple[int, int]:
+        """(this reader's slot, readers in all): DDP ranks times DataLoader workers."""
+        info = get_worker_info()
+        n_workers, wid = (info.num_workers, info.id) if info else (1, 0)
+        return self.rank * n_workers + wid, self.world * n_workers
+
+    def _my_units(self) -> tuple[list, bool]:
+        """Row groups this reader reads, and whether it must still take every n-th row:
+        whole row groups per reader when there are enough of them to go round, else every
+        reader reads all and keeps its share of the rows."""
         units = list(self.units)
         if self.shuffle:
             np.random.default_rng([self.seed, self.epoch]).shuffle(units)
-        info = get_worker_info()
-        n_workers, wid = (info.num_workers, info.id) if info else (1, 0)
-        return units[self.rank * n_workers + wid :: self.world * n_workers]
+        slot, n = self._slots()
+        if len(units) >= n:
+            return units[slot::n], False
+        return units, True
 
     def __iter__(self) -> Iterator[Sample]:
-        for shard, group, clouds_file in self._my_units():
+        units, by_row = self._my_units()
+        slot, n = self._slots()
+        seen = 0
+        for shard, group, clouds_file in units:
             pf = schemas.open_parquet(shard, schemas.HAIRSTYLE_SCHEMA)
             table = schemas.read_row_group(pf, group, schemas.HAIRSTYLE_SCHEMA, where=str(shard))
             clouds = schemas.read_table(clouds_file, schemas.POINTCLOUD_SCHEMA)
             ids = clouds.column("hairstyle_id").to_pylist()
             pts = rec.list_values(clouds.column("points"))
             nrm = rec.list_values(clouds.column("normals"))
-            for h, cid, p, n in zip(
+            for h, cid, p, nrm_ in zip(
                 rec.hairstyles_from_table(table.cast(schemas.HAIRSTYLE_SCHEMA)),
                 ids,
                 pts,
@@ -98,7 +111,10 @@ class ShardDataset(IterableDataset):
                     )
                 if self.split is not None and h.split != self.split:
                     continue
-                yield self.sample(h, p.reshape(-1, 3), n.reshape(-1, 3))
+                seen += 1
+                if by_row and (seen - 1) % n != slot:
+                    continue
+                yield self.sample(h, p.reshape(-1, 3), nrm_.reshape(-1, 3))
 
     def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray) -> Sample:
         levels = encode_points(h.points, h.width, h.thickness, self.tok)

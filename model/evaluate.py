@@ -1,15 +1,20 @@
-"""Evaluation on the test split: generate from each point cloud, score the geometry.
+"""Evaluation on the test split: generate from each point cloud, score against baselines.
 
-For every test hairstyle:
-- the prediction: sampled from the model conditioned on the hairstyle's point cloud,
-  rebuilt as a mesh, 10,000 surface points;
-- the ground truth: 10,000 surface points of the original hair mesh (its valid cards,
-  re-read from the source file under ``input_dir``), or of the stored point cloud when the
-  source is not available;
-- the representation's own loss: ground truth -> tokens -> mesh against the same points;
-- the metrics of :mod:`model.metrics`, global and card-level; cards predicted vs true.
-Writes ``metrics.json`` (means, medians, failure counts, timing), ``per_hairstyle.parquet``
-and ``contact_sheet.png`` (ground truth beside prediction, each card its own colour).
+For every test hairstyle (the first ``max_hairstyles`` of the split, in shard order):
+- the reference: 10,000 surface points of the original hair mesh's valid cards when the
+  caller can read the source files (``reference``), else the stored point cloud (the mesh
+  rebuilt from the control points);
+- ``model``: greedy (or sampled) generation conditioned on the hairstyle's cloud, rebuilt
+  as a mesh, 10,000 surface points; batches of test hairstyles are generated together;
+- ``random_train`` and ``retrieval`` (:mod:`model.baselines`): a random training
+  hairstyle, and the training hairstyle nearest to the input cloud;
+- ``floor``: the hairstyle itself through the tokenizer and back (the representation's
+  own loss);
+- the metrics of :mod:`model.metrics` of each against the reference, the card-level
+  variants for the model, cards predicted vs true and how each sequence ended.
+Writes ``metrics.json`` (means and medians per method, the EOS rate, the median ratio of
+predicted to true cards, failure counts, timing), ``per_hairstyle.parquet`` and
+``contact_sheet.png`` (truth, model, retrieval, random, each card its own colour).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import pyarrow as pa
 import torch
 
 from model import checkpoint
+from model.baselines import train_pool
 from model.metrics import all_metrics, card_metrics
 from model.sample import SampleConfig, generate, to_hairstyle
 from model.tokenizer import decode_points, encode_points
@@ -36,7 +42,7 @@ from pipeline.cards import build_mesh
 from pipeline.io import write_json, write_table
 from pipeline.layout import default_clouds, model_path
 from pipeline.params import EvaluateParams, load_params
-from pipeline.readers import find_cloud, iter_hairstyles
+from pipeline.readers import find_cloud, find_hairstyle, iter_hairstyles
 from pipeline.surface import sample_points, seed_of
 
 log = logging.getLogger(__name__)
@@ -46,6 +52,10 @@ Reference = Callable[[rec.Hairstyle, int, int], "tuple[np.ndarray, int] | None"]
 
 N_EVAL_POINTS = 10_000
 CARD_POINTS = 256
+METHODS = ("model", "random_train", "retrieval", "floor")
+METRICS = ("chamfer", "emd", "hausdorff", "voxel_iou", "voxel_iou_32")
+#: test hairstyles drawn on the contact sheet
+SHEET_ROWS = 6
 
 
 @dataclass(frozen=True)
@@ -54,6 +64,8 @@ class EvalConfig:
     split: str
     seed: int
     sample: SampleConfig
+    #: test hairstyles generated together
+    batch: int = 8
 
     @classmethod
     def from_params(cls, e: EvaluateParams, *, split: str = "test") -> EvalConfig:
@@ -61,14 +73,19 @@ class EvalConfig:
         return cls(max_hairstyles=e.max_hairstyles, split=split, seed=e.seed, sample=sample)
 
 
+def _mesh_points(h: rec.Hairstyle, n: int, seed: int) -> np.ndarray:
+    mesh = build_mesh(h.points, h.width, h.thickness, h.card_length)
+    return sample_points(mesh.vertices, mesh.faces, n, seed)
+
+
 def _card_clouds(h: rec.Hairstyle, seed: int) -> list[np.ndarray]:
     mesh = build_mesh(h.points, h.width, h.thickness, h.card_length)
     out = []
     for c in range(len(h.card_length)):
         f = mesh.faces[mesh.face_card == c]
-        used, inv = np.unique(f, return_inverse=True)
         if len(f) == 0:
             continue
+        used, inv = np.unique(f, return_inverse=True)
         out.append(sample_points(mesh.vertices[used], inv.reshape(-1, 3), CARD_POINTS, seed + c))
     return out
 
@@ -79,6 +96,24 @@ def quantized(h: rec.Hairstyle, tok) -> rec.Hairstyle:
     return replace(h, points=v[:, :3], width=v[:, 3], thickness=v[:, 4])
 
 
+def _generate_all(model, tests, clouds, n_points: int, cfg: EvalConfig):
+    """Generated hairstyles of every test, ``cfg.batch`` at a time; seconds spent."""
+    t0 = time.perf_counter()
+    out = []
+    for i in range(0, len(tests), cfg.batch):
+        chunk = range(i, min(i + cfg.batch, len(tests)))
+        cond = []
+        for j in chunk:
+            rng = np.random.default_rng(seed_of(tests[j].ident.hairstyle_id, cfg.seed))
+            pick = rng.choice(len(clouds[j]), size=min(n_points, len(clouds[j])), replace=False)
+            cond.append(clouds[j][pick].astype(np.float32))
+        sample = replace(cfg.sample, seed=cfg.seed + i)
+        inputs = [clouds[j][:, :3] for j in chunk]
+        cond = torch.from_numpy(np.stack(cond)).to(next(model.parameters()).device)
+        out += generate(model, cond, sample, input_points=inputs)
+    return out, time.perf_counter() - t0
+
+
 def evaluate(
     ckpt: str | Path,
     shard_dir: str | Path,
@@ -87,38 +122,27 @@ def evaluate(
     *,
     cfg: EvalConfig,
     reference: Reference | None = None,
+    device: torch.device | str = "cpu",
 ) -> dict:
-    """Score the model on ``cfg.split`` of a shards root; ``reference(h, n, seed)`` gives
-    ``(points, n_triangles)`` of the original mesh, or None (then the stored cloud)."""
-    from pipeline.render import render_sheet
-
+    """Score the model and the baselines on ``cfg.split`` of a shards root."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    model, tcfg, _ = checkpoint.load(ckpt)
+    model, tcfg, _ = checkpoint.load(ckpt, device=device)
     tok = tcfg.model.tokenizer
     tests = list(itertools.islice(iter_hairstyles(shard_dir, split=cfg.split), cfg.max_hairstyles))
+    clouds = [find_cloud(cloud_dir, h.ident.hairstyle_id) for h in tests]
+    generated, seconds = _generate_all(model, tests, clouds, tcfg.model.condition.n_points, cfg)
+    pool = train_pool(cloud_dir, seed=cfg.seed)
     rows, sheet, failures = [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
-    t_total = 0.0
-    for h in tests:
-        t0 = time.perf_counter()
+    for h, cloud, g in zip(tests, clouds, generated, strict=True):
         seed = seed_of(h.ident.hairstyle_id, cfg.seed)
-        cloud = find_cloud(cloud_dir, h.ident.hairstyle_id)
-        rng = np.random.default_rng(seed)
-        pick = rng.choice(
-            len(cloud), size=min(tcfg.model.condition.n_points, len(cloud)), replace=False
-        )
-        cond = torch.from_numpy(cloud[pick].astype(np.float32))[None]
-        g = generate(model, cond, replace(cfg.sample, seed=seed), input_points=[cloud[:, :3]])[0]
-        elapsed = time.perf_counter() - t0
-        t_total += elapsed
         orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
         if orig is None:
             failures["no_source"] += 1
-            gt_pts, n_tris = cloud[:, :3], None
+            gt, n_tris = cloud[:, :3], None
         else:
-            gt_pts, n_tris = orig
-        q = quantized(h, tok)
-        qm = build_mesh(q.points, q.width, q.thickness, q.card_length)
+            gt, n_tris = orig
+        picks = {"random_train": pool.random(seed), "retrieval": pool.nearest(cloud[:, :3], seed)}
         row = {
             "hairstyle_id": h.ident.hairstyle_id,
             "source": h.ident.source,
@@ -127,88 +151,100 @@ def evaluate(
             "points_true": len(h.points),
             "points_pred": len(g.points),
             "tokens": g.n_tokens,
-            "seconds": elapsed,
-            **{
-                f"repr_{k}": v
-                for k, v in all_metrics(
-                    sample_points(qm.vertices, qm.faces, N_EVAL_POINTS, seed), gt_pts, seed=seed
-                ).items()
-            },
-            "repr_tokens_per_triangle": (len(h.points) + len(h.card_length) + 1) / n_tris
+            "ended": g.ended,
+            **{f"{k}_id": v for k, v in picks.items()},
+            "tokens_per_triangle": (len(h.points) + len(h.card_length) + 1) / n_tris
             if n_tris
             else None,
         }
-        if g.n_tokens >= cfg.sample.max_tokens:
-            failures["max_tokens"] += 1
-        if len(g.card_length) == 0:
-            failures["no_cards"] += 1
-            rows.append(row)
-            continue
+        scored = {
+            "floor": _mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
+            **{k: find_cloud(cloud_dir, v)[:, :3] for k, v in picks.items()},
+        }
+        failures["max_tokens"] += g.ended != "eos"
         pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
-        pm = build_mesh(pred.points, pred.width, pred.thickness, pred.card_length)
-        pred_pts = sample_points(pm.vertices, pm.faces, N_EVAL_POINTS, seed + 1)
-        row.update(all_metrics(pred_pts, gt_pts, seed=seed))
-        row.update(card_metrics(_card_clouds(pred, seed), _card_clouds(h, seed), seed=seed))
-        rows.append(row)
-        gm = build_mesh(h.points, h.width, h.thickness, h.card_length)
-        sheet.append(
-            (
-                f"{h.ident.source}: truth ({len(h.card_length)} cards)",
-                gm.vertices,
-                gm.faces,
-                gm.face_card,
+        if len(g.card_length):
+            scored["model"] = _mesh_points(pred, N_EVAL_POINTS, seed + 1)
+            row.update(
+                {
+                    f"model_{k}": v
+                    for k, v in card_metrics(
+                        _card_clouds(pred, seed), _card_clouds(h, seed), seed=seed
+                    ).items()
+                }
             )
-        )
-        sheet.append(
-            (f"prediction ({len(g.card_length)} cards)", pm.vertices, pm.faces, pm.face_card)
-        )
+        else:
+            failures["no_cards"] += 1
+        for method, pts in scored.items():
+            row.update({f"{method}_{k}": v for k, v in all_metrics(pts, gt, seed=seed).items()})
+        rows.append(row)
+        if len(sheet) < SHEET_ROWS:
+            picked = {k: find_hairstyle(shard_dir, v) for k, v in picks.items()}
+            sheet.append(_sheet_row(h, pred, picked))
     table = (
         pa.Table.from_pylist(rows)
         if rows
         else pa.table({"hairstyle_id": pa.array([], pa.string())})
     )
     write_table(table, out / "per_hairstyle.parquet")
-    metrics = summarize(rows, failures, t_total)
+    metrics = summarize(rows, failures, seconds)
     write_json(metrics, out / "metrics.json")
     if sheet:
-        render_sheet(
-            sheet, out / "contact_sheet.png", views=("front", "side", "back", "top"), dpi=70
-        )
+        from pipeline.render import render_grid
+
+        render_grid(sheet, out / "contact_sheet.png")
     return metrics
 
 
-METRIC_KEYS = (
-    "chamfer",
-    "emd",
-    "hausdorff",
-    "voxel_iou",
-    "card_chamfer",
-    "card_emd",
-    "card_hausdorff",
-    "card_voxel_iou",
-    "repr_chamfer",
-    "repr_emd",
-    "repr_hausdorff",
-    "repr_voxel_iou",
-    "repr_tokens_per_triangle",
-    "cards_true",
-    "cards_pred",
-    "tokens",
-    "seconds",
-)
+def _sheet_row(truth: rec.Hairstyle, pred: rec.Hairstyle, picks: dict) -> list:
+    """Truth (front, side), model (front, side), retrieval and random (front)."""
+
+    def cell(label, h, view):
+        if h is None:
+            return None
+        m = build_mesh(h.points, h.width, h.thickness, h.card_length)
+        return (f"{label} ({len(h.card_length)} cards)", m.vertices, m.faces, m.face_card, view)
+
+    name = truth.ident.source.rsplit("/", 1)[-1]
+    return [
+        cell(f"{name}: truth", truth, "front"),
+        cell("truth", truth, "side"),
+        cell("model", pred, "front"),
+        cell("model", pred, "side"),
+        cell("retrieval", picks["retrieval"], "front"),
+        cell("random train", picks["random_train"], "front"),
+    ]
+
+
+def _stat(values) -> dict | None:
+    v = np.array([x for x in values if x is not None], dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return {"mean": float(v.mean()), "median": float(np.median(v))} if len(v) else None
 
 
 def summarize(rows: list[dict], failures: dict, seconds: float) -> dict:
+    n = len(rows)
     out: dict = {
-        "hairstyles": len(rows),
+        "hairstyles": n,
         "failures": failures,
-        "seconds_per_hairstyle": seconds / max(len(rows), 1),
+        "seconds_per_hairstyle": seconds / max(n, 1),
+        "eos_rate": float(np.mean([r["ended"] == "eos" for r in rows])) if n else None,
+        "cards_ratio": float(np.median([r["cards_pred"] / r["cards_true"] for r in rows]))
+        if n
+        else None,
     }
-    for k in METRIC_KEYS:
-        vals = np.array([r[k] for r in rows if r.get(k) is not None], dtype=np.float64)
-        vals = vals[np.isfinite(vals)]
-        if len(vals):
-            out[k] = {"mean": float(vals.mean()), "median": float(np.median(vals))}
+    for method in METHODS:
+        out[method] = {k: _stat(r.get(f"{method}_{k}") for r in rows) for k in METRICS}
+    out["model"].update(
+        {f"card_{k}": _stat(r.get(f"model_card_{k}") for r in rows) for k in METRICS}
+    )
+    for k in ("cards_true", "cards_pred", "tokens", "tokens_per_triangle"):
+        out[k] = _stat(r[k] for r in rows)
+    med = {m: (out[m]["chamfer"] or {}).get("median") for m in METHODS}
+    out["model_beats"] = {
+        b: med["model"] is not None and med[b] is not None and med["model"] < med[b]
+        for b in ("random_train", "retrieval")
+    }
     return out
 
 

@@ -1,6 +1,14 @@
 """Geometric metrics of the paper (section 4.1 and table 4), on point sets in normalized units.
 
 All distances are Euclidean (not squared). ``a`` is the prediction, ``b`` the ground truth.
+
+- Chamfer: the SUM of the two directed mean nearest-neighbour distances, as the paper's
+  table 1 and the official evaluation report it (a 0.01 shift gives 0.02);
+- EMD: the mean distance of the exact optimal one-to-one assignment between 1,000-point
+  seeded subsamples of both sets;
+- Hausdorff: symmetric, the larger of the two directed maxima;
+- Voxel-IoU: occupied voxels of a 16^3 grid over [-0.5, 0.5]^3 (the paper's text), and
+  of a 32^3 grid (the official evaluation's), intersection over union.
 """
 
 from __future__ import annotations
@@ -13,6 +21,8 @@ from scipy.spatial.distance import cdist
 #: points per set for the exact EMD assignment (paper: 1,000-point subsample)
 EMD_POINTS = 1000
 VOXEL_RES = 16
+#: the resolution the official evaluation code uses
+VOXEL_RES_OFFICIAL = 32
 VOXEL_RANGE = (-0.5, 0.5)
 
 
@@ -22,9 +32,9 @@ def _nn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def chamfer(a: np.ndarray, b: np.ndarray) -> float:
-    """Chamfer distance: the mean of the two directed mean nearest-neighbour distances,
-    ``(mean_a min_b |a - b| + mean_b min_a |a - b|) / 2``."""
-    return 0.5 * (float(_nn(a, b).mean()) + float(_nn(b, a).mean()))
+    """Chamfer distance: the sum of the two directed mean nearest-neighbour distances,
+    ``mean_a min_b |a - b| + mean_b min_a |a - b|``."""
+    return float(_nn(a, b).mean()) + float(_nn(b, a).mean())
 
 
 def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
@@ -67,6 +77,7 @@ def all_metrics(a: np.ndarray, b: np.ndarray, *, seed: int = 0) -> dict[str, flo
         "emd": emd(a, b, seed=seed),
         "hausdorff": hausdorff(a, b),
         "voxel_iou": voxel_iou(a, b),
+        "voxel_iou_32": voxel_iou(a, b, res=VOXEL_RES_OFFICIAL),
     }
 
 
@@ -77,7 +88,8 @@ def card_metrics(
     of least Chamfer distance and every true card to its nearest predicted card; the
     metrics of all matched pairs are averaged (both directions pooled)."""
     if not pred_cards or not true_cards:
-        return {f"card_{k}": float("nan") for k in ("chamfer", "emd", "hausdorff", "voxel_iou")}
+        names = ("chamfer", "emd", "hausdorff", "voxel_iou", "voxel_iou_32")
+        return {f"card_{k}": float("nan") for k in names}
     cd = np.array([[chamfer(p, t) for t in true_cards] for p in pred_cards])  # (P, T)
     pairs = [(i, int(cd[i].argmin())) for i in range(len(pred_cards))]
     pairs += [(int(cd[:, j].argmin()), j) for j in range(len(true_cards))]

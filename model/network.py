@@ -3,14 +3,21 @@
     cloud --encoder--> condition tokens --+
     tokens --embeddings--> linear encoder E --+--> causal transformer T --> f_i
     f_i --> D_p --> x, y, z ; [f_i, e_p] --> D_w --> width ; [f_i, e_p, e_w] --> D_t --> thickness
-    f_i --> MOS head, EOS head
+    f_i --> D_mos, D_eos (2-layer MLPs)
 
 Position ``i`` predicts token ``i + 1``. In training the cascade is teacher-forced with the
 ground-truth position and width.
+
+Two additions to the paper's network, each switchable in :class:`ModelConfig` (measured
+in the README): ordinal Fourier features of every attribute's level, added to the control
+point encoder's output (a lookup table alone must learn from scratch that level 200 is
+next to level 201), and ordinal targets (cross-entropy against a Gaussian over the
+neighbouring levels, :func:`ordinal_ce`), the same idea on the output side.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -19,7 +26,7 @@ from torch import nn
 
 from model.condition import Block, PointCloudEncoder, load_pretrained
 from model.config import ModelConfig
-from model.tokenizer import EOS, MOS, PAD, POINT
+from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS
 
 N_KINDS = 5
 
@@ -36,8 +43,40 @@ class Batch:
         return Batch(self.cloud.to(device), self.kind.to(device), self.levels.to(device))
 
 
+@dataclass(frozen=True)
+class LossWeights:
+    """How the loss is formed (training config)."""
+
+    mos_pos_weight: float
+    eos_pos_weight: float
+    #: standard deviation, in levels, of the ordinal targets (0: one-hot targets)
+    label_sigma: float = 0.0
+
+
 def _mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(inp, hidden), nn.GELU(), nn.Linear(hidden, out))
+
+
+def ordinal_features(n_levels: int, n_frequencies: int) -> torch.Tensor:
+    """(n_levels, 2F) sin and cos of ``2^k pi u`` for u = (level + 0.5) / n_levels."""
+    u = (torch.arange(n_levels, dtype=torch.float32) + 0.5) / n_levels
+    ang = u[:, None] * (2.0 ** torch.arange(n_frequencies, dtype=torch.float32)) * math.pi
+    return torch.cat([ang.sin(), ang.cos()], dim=-1)
+
+
+def ordinal_ce(logp: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Cross-entropy of (P, n) log-probabilities against a Gaussian of ``sigma`` levels
+    around each target level (cut at 3 sigma, renormalized inside the range): the ordinal
+    targets. Only the levels of each window are gathered, so the cost is that of the
+    one-hot loss."""
+    n = logp.shape[-1]
+    half = max(1, int(math.ceil(3 * sigma)))
+    offsets = torch.arange(-half, half + 1, device=logp.device)
+    idx = target[:, None] + offsets[None, :]  # (P, W)
+    inside = (idx >= 0) & (idx < n)
+    w = torch.exp(-0.5 * (offsets.float() / sigma) ** 2)[None, :] * inside
+    w = w / w.sum(-1, keepdim=True)
+    return -(w * logp.gather(1, idx.clamp(0, n - 1))).sum(-1).mean()
 
 
 class HairTransformer(nn.Module):
@@ -46,25 +85,39 @@ class HairTransformer(nn.Module):
         self.cfg = cfg
         n_levels = cfg.tokenizer.n_levels
         a = cfg.attr_dim
+        self.n_levels = n_levels
         self.attr_embed = nn.ModuleList(nn.Embedding(n, a) for n in n_levels)
         self.point_encoder = nn.Linear(5 * a, cfg.d_model)  # E: linear control-point encoder
+        if cfg.ordinal_frequencies:
+            for name, n in zip(ATTRIBUTES, n_levels, strict=True):
+                self.register_buffer(
+                    f"ordinal_{name}",
+                    ordinal_features(n, cfg.ordinal_frequencies),
+                    persistent=False,
+                )
+            self.ordinal_proj = nn.Linear(5 * 2 * cfg.ordinal_frequencies, cfg.d_model)
         self.kind_embed = nn.Embedding(N_KINDS, cfg.d_model)
         n_cond = cfg.condition.n_latents
         self.pos_embed = nn.Embedding(n_cond + cfg.tokenizer.max_length, cfg.d_model)
         self.condition = PointCloudEncoder(cfg.condition)
         self.cond_proj = nn.Linear(cfg.condition.width, cfg.d_model)
+        if cfg.global_condition:
+            self.cond_global = nn.Linear(cfg.condition.width, cfg.d_model)
         self.blocks = nn.ModuleList(
             Block(cfg.d_model, cfg.n_heads, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.n_layers)
         )
         self.ln_f = nn.LayerNorm(cfg.d_model)
         h = cfg.decoder_hidden
-        self.n_levels = n_levels
         self.dec_p = _mlp(cfg.d_model, h, sum(n_levels[:3]))
         self.dec_w = _mlp(cfg.d_model + 3 * a, h, n_levels[3])
         self.dec_t = _mlp(cfg.d_model + 4 * a, h, n_levels[4])
-        self.mos_head = nn.Linear(cfg.d_model, 1)
-        self.eos_head = nn.Linear(cfg.d_model, 1)
+        self.mos_head = _mlp(cfg.d_model, h, 1)
+        self.eos_head = _mlp(cfg.d_model, h, 1)
         self.apply(self._init)
+        # residual branches start small, so the stream is the embeddings at first (GPT-2)
+        for block in self.blocks:
+            for proj in (block.attn.out, block.mlp[-1]):
+                nn.init.normal_(proj.weight, std=0.02 / math.sqrt(2 * cfg.n_layers))
         if cfg.condition.pretrained:  # after the initialization, which would overwrite it
             load_pretrained(self.condition, cfg.condition.pretrained)
 
@@ -84,21 +137,35 @@ class HairTransformer(nn.Module):
         return torch.cat([self.attr_embed[i](levels[..., i]) for i in range(upto)], dim=-1)
 
     def embed_tokens(
-        self, kind: torch.Tensor, levels: torch.Tensor, offset: int = 0
+        self,
+        kind: torch.Tensor,
+        levels: torch.Tensor,
+        offset: int = 0,
+        glob: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """(B, T) kinds + (B, T, 5) levels -> (B, T, C) inputs, positions from ``offset``."""
+        """(B, T) kinds + (B, T, 5) levels -> (B, T, C) inputs, positions from ``offset``;
+        ``glob`` (B, C), the pooled condition, is added to every token when given."""
         is_point = (kind == POINT).unsqueeze(-1)
-        h = self.point_encoder(self.embed_attrs(levels)) * is_point
-        h = h + self.kind_embed(kind)
+        h = self.point_encoder(self.embed_attrs(levels))
+        if self.cfg.ordinal_frequencies:
+            feats = [
+                getattr(self, f"ordinal_{n}")[levels[..., i]] for i, n in enumerate(ATTRIBUTES)
+            ]
+            h = h + self.ordinal_proj(torch.cat(feats, dim=-1))
+        h = h * is_point + self.kind_embed(kind)
         n_cond = self.cfg.condition.n_latents
         pos = torch.arange(offset, offset + kind.shape[1], device=kind.device) + n_cond
-        return h + self.pos_embed(pos)
+        h = h + self.pos_embed(pos)
+        return h if glob is None else h + glob[:, None]
 
-    def encode_condition(self, cloud: torch.Tensor) -> torch.Tensor:
-        """(B, N, 6) -> (B, L, C) condition tokens with their positions."""
-        cond = self.cond_proj(self.condition(cloud))
+    def encode_condition(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(B, N, 6) -> (B, L, C) condition tokens with their positions, and the pooled
+        condition (B, C) added to every token (``global_condition``), else None."""
+        latents = self.condition(cloud)
+        cond = self.cond_proj(latents)
         pos = torch.arange(cond.shape[1], device=cloud.device)
-        return cond + self.pos_embed(pos)
+        glob = self.cond_global(latents.mean(1)) if self.cfg.global_condition else None
+        return cond + self.pos_embed(pos), glob
 
     def run_blocks(self, x: torch.Tensor, caches: list[dict] | None = None) -> torch.Tensor:
         for i, block in enumerate(self.blocks):
@@ -116,18 +183,23 @@ class HairTransformer(nn.Module):
     def thickness_logits(self, f: torch.Tensor, pw_levels: torch.Tensor) -> torch.Tensor:
         return self.dec_t(torch.cat([f, self.embed_attrs(pw_levels, 4)], dim=-1))
 
+    def stop_logits(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """MOS and EOS logits, (...,) each."""
+        return self.mos_head(f).squeeze(-1), self.eos_head(f).squeeze(-1)
+
     # ------------------------------------------------------------------ training pass
 
-    def forward(self, batch: Batch, *, mos_pos_weight: float = 1.0, eos_pos_weight: float = 1.0):
+    def forward(self, batch: Batch, weights: LossWeights):
         """Teacher-forced pass.
 
         Returns
         -------
         logits : dict of tensors over the hairstyle positions that predict a next token
         loss : scalar tensor, CE(attributes) + BCE(EOS) + BCE(MOS); parts in ``logits["parts"]``
+            (``ce`` there is always against the one-hot targets, whatever trains)
         """
-        cond = self.encode_condition(batch.cloud)  # (B, L, C)
-        tok = self.embed_tokens(batch.kind, batch.levels)  # (B, T, C)
+        cond, glob = self.encode_condition(batch.cloud)  # (B, L, C), (B, C)
+        tok = self.embed_tokens(batch.kind, batch.levels, glob=glob)  # (B, T, C)
         x = self.run_blocks(torch.cat([cond, tok], dim=1))
         f = x[:, cond.shape[1] : -1]  # (B, T-1, C): position i predicts token i+1
         nxt_kind = batch.kind[:, 1:]
@@ -136,31 +208,44 @@ class HairTransformer(nn.Module):
         point = nxt_kind == POINT
         fp = f[point]  # (P, C)
         tp = nxt[point]  # (P, 5)
-        px, py, pz = self.position_logits(fp)
-        pw = self.width_logits(fp, tp)
-        pt = self.thickness_logits(fp, tp)
-        ce = sum(F.cross_entropy(lg, tp[:, i]) for i, lg in enumerate((px, py, pz, pw, pt)))
-        fv = f[valid]
-        mos_logit = self.mos_head(fv).squeeze(-1)
-        eos_logit = self.eos_head(fv).squeeze(-1)
+        heads = [
+            *self.position_logits(fp),
+            self.width_logits(fp, tp),
+            self.thickness_logits(fp, tp),
+        ]
+        heads = [lg.float() for lg in heads]
+        logps = [lg.log_softmax(-1) for lg in heads]
+        hard = [-lp.gather(1, tp[:, i : i + 1]).mean() for i, lp in enumerate(logps)]
+        if weights.label_sigma > 0:
+            ce_train = sum(
+                ordinal_ce(lp, tp[:, i], weights.label_sigma) for i, lp in enumerate(logps)
+            )
+        else:
+            ce_train = sum(hard)
+        mos_logit, eos_logit = self.stop_logits(f[valid])
         mos_t = (nxt_kind[valid] == MOS).float()
         eos_t = (nxt_kind[valid] == EOS).float()
         mos = F.binary_cross_entropy_with_logits(
-            mos_logit, mos_t, pos_weight=torch.tensor(mos_pos_weight, device=f.device)
+            mos_logit.float(),
+            mos_t,
+            pos_weight=torch.tensor(weights.mos_pos_weight, device=f.device),
         )
         eos = F.binary_cross_entropy_with_logits(
-            eos_logit, eos_t, pos_weight=torch.tensor(eos_pos_weight, device=f.device)
+            eos_logit.float(),
+            eos_t,
+            pos_weight=torch.tensor(weights.eos_pos_weight, device=f.device),
         )
-        loss = ce + mos + eos
+        loss = ce_train + mos + eos
         logits = {
-            "x": px,
-            "y": py,
-            "z": pz,
-            "width": pw,
-            "thickness": pt,
+            **dict(zip(ATTRIBUTES, heads, strict=True)),
             "mos": mos_logit,
             "eos": eos_logit,
-            "parts": {"ce": ce.detach(), "mos": mos.detach(), "eos": eos.detach()},
+            "parts": {
+                "ce": sum(hard).detach(),
+                **{f"ce_{a}": h.detach() for a, h in zip(ATTRIBUTES, hard, strict=True)},
+                "mos": mos.detach(),
+                "eos": eos.detach(),
+            },
         }
         return logits, loss
 
@@ -172,29 +257,34 @@ class HairTransformer(nn.Module):
         ``capacity``: tokens the KV cache is sized for (default: the maximum length).
         """
         b = cloud.shape[0]
-        cond = self.encode_condition(cloud)
-        kind = torch.full((b, 1), 2, dtype=torch.long, device=cloud.device)  # SOS
+        cond, glob = self.encode_condition(cloud)
+        kind = torch.full((b, 1), SOS, dtype=torch.long, device=cloud.device)
         levels = torch.zeros((b, 1, 5), dtype=torch.long, device=cloud.device)
+        cap = cond.shape[1] + (capacity or self.cfg.tokenizer.max_length)
         state = {
             "cond": cond,
-            "kind": kind,
-            "levels": levels,
-            "caches": [{} for _ in self.blocks] if use_cache else None,
+            "glob": glob,
+            "kind": [kind],
+            "levels": [levels],
+            "t": 1,
+            "caches": [{"capacity": cap} for _ in self.blocks] if use_cache else None,
         }
         x = self.run_blocks(
-            torch.cat([cond, self.embed_tokens(kind, levels)], dim=1), state["caches"]
+            torch.cat([cond, self.embed_tokens(kind, levels, glob=glob)], dim=1), state["caches"]
         )
         return x[:, -1], state
 
     def step(self, state: dict, kind: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
         """Append one token per sequence ((B,) kinds, (B, 5) levels); returns its f, (B, C)."""
-        state["kind"] = torch.cat([state["kind"], kind[:, None]], dim=1)
-        state["levels"] = torch.cat([state["levels"], levels[:, None]], dim=1)
-        t = state["kind"].shape[1]
+        t = state["t"]
+        state["t"] = t + 1
         if state["caches"] is not None:
-            x = self.embed_tokens(kind[:, None], levels[:, None], offset=t - 1)
+            x = self.embed_tokens(kind[:, None], levels[:, None], offset=t, glob=state["glob"])
             return self.run_blocks(x, state["caches"])[:, -1]
-        x = torch.cat([state["cond"], self.embed_tokens(state["kind"], state["levels"])], dim=1)
+        state["kind"].append(kind[:, None])
+        state["levels"].append(levels[:, None])
+        kinds, lv = torch.cat(state["kind"], dim=1), torch.cat(state["levels"], dim=1)
+        x = torch.cat([state["cond"], self.embed_tokens(kinds, lv, glob=state["glob"])], dim=1)
         return self.run_blocks(x)[:, -1]
 
 

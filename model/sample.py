@@ -9,9 +9,21 @@ each switchable:
 - root verification: a card's first point farther than 0.03 from the input cloud is
   replaced by the first of the 10 most probable xyz combinations within 0.03 (else the
   nearest of them);
-- length normalization: a card stops at 100 points; a card of more than 80 points is
-  resampled to 80 by a cubic spline (in the output; the model's context keeps the
-  points it generated, so that all sequences of a batch stay in step).
+- length normalization: a card stops at ``hard_stop`` points; a card of more than
+  ``resample_over`` points is resampled to ``resample_to`` by a cubic spline (in the
+  output; the model's context keeps the points it generated, so that all sequences of a
+  batch stay in step).
+
+The paper's length thresholds (80 / 80 / 100) come from its data, whose cards have 20-60
+points. Ours have up to 90 (the embedded corpus' longest back hair), and a rule that
+changes true cards is wrong for our normalization (tests/model/test_oracle.py feeds the
+true sequences through every rule): the defaults resample only cards longer than any in
+the data and stop at 100.
+
+The decoding interface a model offers (:class:`model.network.HairTransformer`):
+``start(clouds) -> (f, state)``, ``step(state, kinds, levels) -> f``,
+``stop_logits(f) -> (mos, eos)``, ``position_logits(f)``, ``width_logits(f, levels)``,
+``thickness_logits(f, levels)`` and ``cfg.tokenizer``.
 """
 
 from __future__ import annotations
@@ -21,6 +33,7 @@ import dataclasses
 import json
 import logging
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +42,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 from model.network import HairTransformer
-from model.tokenizer import EOS, MOS, POINT, decode_points
+from model.tokenizer import ATTRIBUTES, EOS, MOS, POINT, TokenizerConfig, undiscretize
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +65,8 @@ class SampleConfig:
     root_threshold: float = 0.03
     root_candidates: int = 10
     length_norm: bool = True
-    resample_over: int = 80
-    resample_to: int = 80
+    resample_over: int = 90
+    resample_to: int = 90
     hard_stop: int = 100
 
 
@@ -67,19 +80,40 @@ class Generated:
     card_length: np.ndarray  # (c,)
     n_tokens: int
     events: dict
+    #: how the sequence ended: "eos" or "max_tokens"
+    ended: str = "max_tokens"
 
 
-_EXTRAP_WEIGHTS: dict[int, np.ndarray] = {}
+EVENTS = ("mos", "spline_stop", "root_fixed", "hard_stop", "eos_ignored")
 
 
+@cache
 def extrapolation_weights(m: int) -> np.ndarray:
     """Weights w with ``w @ last_m_points`` = the natural cubic spline through them
     (parameter = index) evaluated one step past the end. The spline is linear in the data,
     so its extrapolation is this fixed vector for each m."""
-    if m not in _EXTRAP_WEIGHTS:
-        t = np.arange(m, dtype=np.float64)
-        _EXTRAP_WEIGHTS[m] = CubicSpline(t, np.eye(m), bc_type="natural")(float(m))
-    return _EXTRAP_WEIGHTS[m]
+    t = np.arange(m, dtype=np.float64)
+    if m == 1:
+        return np.ones(1)
+    return CubicSpline(t, np.eye(m), bc_type="natural")(float(m))
+
+
+@cache
+def _extrapolation_table(window: int) -> np.ndarray:
+    """(window + 1, window): row m holds the weights of the last m points, right-aligned."""
+    table = np.zeros((window + 1, window))
+    for m in range(1, window + 1):
+        table[m, window - m :] = extrapolation_weights(m)
+    return table
+
+
+@cache
+def level_values(tok: TokenizerConfig) -> tuple[np.ndarray, ...]:
+    """Value of every level of each attribute (the decoding lookup tables)."""
+    return tuple(
+        undiscretize(np.arange(tok.attribute(a).n_levels), **dataclasses.asdict(tok.attribute(a)))
+        for a in ATTRIBUTES
+    )
 
 
 def resample_card(values: np.ndarray, n: int) -> np.ndarray:
@@ -99,15 +133,109 @@ def _pick(logits: torch.Tensor, cfg: SampleConfig, gen: torch.Generator) -> torc
     return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=gen).squeeze(-1)
 
 
-def _top_combinations(logp: list[torch.Tensor], k: int) -> np.ndarray:
+def _top_combinations(logp: list[np.ndarray], k: int) -> np.ndarray:
     """The k most probable (x, y, z) level combinations of one row: (k, 3)."""
-    tops = [lp.topk(k) for lp in logp]  # each: values (k,), indices (k,)
-    vx, vy, vz = (t.values.cpu().numpy() for t in tops)
+    idx = [np.argsort(lp, kind="stable")[::-1][:k] for lp in logp]
+    vx, vy, vz = (lp[i] for lp, i in zip(logp, idx, strict=True))
     score = vx[:, None, None] + vy[None, :, None] + vz[None, None, :]
     best = np.argsort(score.ravel(), kind="stable")[::-1][:k]
     ix, iy, iz = np.unravel_index(best, score.shape)
-    idx = [t.indices.cpu().numpy() for t in tops]
     return np.stack([idx[0][ix], idx[1][iy], idx[2][iz]], axis=1)
+
+
+class _Rules:
+    """Per-sequence state of the inference rules, as arrays over the batch."""
+
+    def __init__(self, b: int, cfg: SampleConfig, tok: TokenizerConfig, trees: list[cKDTree]):
+        self.cfg, self.trees = cfg, trees
+        self.values = level_values(tok)
+        self.window = cfg.spline_window
+        self.table = _extrapolation_table(self.window)
+        self.cur_len = np.zeros(b, dtype=np.int64)  # points of the card being made
+        # decoded positions of its last ``window`` points, point k at slot k % window
+        self.cur_xyz = np.zeros((b, self.window, 3))
+        self.n_done = np.zeros(b, dtype=np.int64)  # finished cards
+        self.done = np.zeros(b, dtype=bool)
+        self.events = np.zeros((b, len(EVENTS)), dtype=np.int64)
+        self.cards: list[list[list[np.ndarray]]] = [[] for _ in range(b)]
+        self.current: list[list[np.ndarray]] = [[] for _ in range(b)]
+
+    def xyz(self, levels: np.ndarray) -> np.ndarray:
+        """(n, 3) positions of (n, >=3) levels."""
+        return np.stack([self.values[a][levels[:, a]] for a in range(3)], axis=1)
+
+    def kinds(self, mos_p: np.ndarray, eos_p: np.ndarray) -> np.ndarray:
+        """The token kind of every sequence before its point is known."""
+        cfg = self.cfg
+        kind = np.full(len(mos_p), POINT, dtype=np.int64)
+        open_card = self.cur_len > 0
+        n_cards = self.n_done + open_card
+        wants_eos = (eos_p > 0.5) & open_card
+        eos = wants_eos & (n_cards > cfg.eos_after_cards)
+        self.events[:, EVENTS.index("eos_ignored")] += wants_eos & ~eos & ~self.done
+        kind[eos] = EOS
+        mos = ~eos & open_card & (mos_p > 0.5) if cfg.mos else np.zeros_like(eos)
+        kind[mos] = MOS
+        self.events[:, EVENTS.index("mos")] += mos & ~self.done
+        hard = ~eos & ~mos & (self.cur_len >= cfg.hard_stop) if cfg.length_norm else mos & False
+        kind[hard] = MOS
+        self.events[:, EVENTS.index("hard_stop")] += hard & ~self.done
+        kind[self.done] = EOS
+        return kind
+
+    def verify_roots(self, xyz: np.ndarray, logits: list[torch.Tensor], kind) -> np.ndarray:
+        """Root verification of the sequences whose next point starts a card; ``logits``
+        are the (B, levels) position logits of x, y, z."""
+        cfg = self.cfg
+        starts = np.nonzero((kind == POINT) & (self.cur_len == 0))[0]
+        if not cfg.root_check or len(starts) == 0:
+            return xyz
+        pos = self.xyz(xyz[starts])
+        for j, i in enumerate(starts):
+            if self.trees[i].query(pos[j])[0] <= cfg.root_threshold:
+                continue
+            logp = [torch.log_softmax(lg[i], dim=-1).cpu().numpy() for lg in logits]
+            cands = _top_combinations(logp, cfg.root_candidates)
+            dist = self.trees[i].query(self.xyz(cands))[0]
+            ok = np.nonzero(dist <= cfg.root_threshold)[0]
+            xyz[i] = cands[ok[0]] if len(ok) else cands[int(dist.argmin())]
+            self.events[i, EVENTS.index("root_fixed")] += 1
+        return xyz
+
+    def spline_stops(self, levels: np.ndarray, kind: np.ndarray) -> np.ndarray:
+        """Points that stray from the spline extrapolation of their card become MOS."""
+        cfg = self.cfg
+        if not cfg.spline_stop:
+            return kind
+        check = (kind == POINT) & (self.cur_len + 1 >= cfg.spline_from_point)
+        if not check.any():
+            return kind
+        rows = np.nonzero(check)[0]
+        n = self.cur_len[rows]
+        idx = (n[:, None] - self.window + np.arange(self.window)) % self.window
+        hist = self.cur_xyz[rows[:, None], idx]  # (r, W, 3): oldest first, as the weights
+        pred = np.einsum("rw,rwd->rd", self.table[np.minimum(n, self.window)], hist)
+        here = self.xyz(levels[rows])
+        stray = np.linalg.norm(here - pred, axis=1) > cfg.spline_threshold
+        kind[rows[stray]] = MOS
+        self.events[rows[stray], EVENTS.index("spline_stop")] += 1
+        return kind
+
+    def record(self, kind: np.ndarray, levels: np.ndarray) -> None:
+        """Append points, close cards at MOS / EOS, finish sequences at EOS."""
+        for i in np.nonzero(~self.done)[0]:
+            if kind[i] == POINT:
+                self.current[i].append(levels[i])
+                self.cur_xyz[i, self.cur_len[i] % self.window] = self.xyz(levels[i : i + 1])[0]
+                self.cur_len[i] += 1
+                continue
+            if self.current[i]:
+                self.cards[i].append(self.current[i])
+                self.current[i] = []
+                self.cur_len[i] = 0
+                self.n_done[i] += 1
+            if kind[i] == EOS:
+                self.done[i] = True
 
 
 @torch.inference_mode()
@@ -131,107 +259,45 @@ def generate(
     b = clouds.shape[0]
     gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
     pts_in = input_points or [c[:, :3].float().cpu().numpy() for c in clouds]
-    trees = [cKDTree(p) for p in pts_in]
+    rules = _Rules(b, cfg, tok, [cKDTree(p) for p in pts_in])
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
-    cards: list[list[list[np.ndarray]]] = [[] for _ in range(b)]  # per sample, per card: levels
-    current: list[list[np.ndarray]] = [[] for _ in range(b)]
-    done = np.zeros(b, dtype=bool)
-    events = [
-        {"mos": 0, "spline_stop": 0, "root_fixed": 0, "hard_stop": 0, "eos_ignored": 0}
-        for _ in range(b)
-    ]
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
+    levels = torch.zeros((b, 5), dtype=torch.long, device=device)
     for _ in range(cfg.max_tokens - 1):
-        if done.all():
+        if rules.done.all():
             break
-        mos_p = torch.sigmoid(model.mos_head(f).squeeze(-1).float()).cpu().numpy()
-        eos_p = torch.sigmoid(model.eos_head(f).squeeze(-1).float()).cpu().numpy()
-        px, py, pz = model.position_logits(f)
-        xyz = torch.stack([_pick(lg.float(), cfg, gen) for lg in (px, py, pz)], dim=1)  # (B, 3)
-        logp = [torch.log_softmax(lg.float(), dim=-1) for lg in (px, py, pz)]
-        kind = np.full(b, POINT, dtype=np.int64)
-        # rules that decide the token kind before the point is finished
-        for i in range(b):
-            if done[i]:
-                kind[i] = EOS
-                continue
-            n_cards = len(cards[i]) + (1 if current[i] else 0)
-            if eos_p[i] > 0.5 and current[i]:
-                if n_cards > cfg.eos_after_cards:
-                    kind[i] = EOS
-                    continue
-                events[i]["eos_ignored"] += 1
-            if cfg.mos and mos_p[i] > 0.5 and current[i]:
-                kind[i] = MOS
-                events[i]["mos"] += 1
-            elif cfg.length_norm and len(current[i]) >= cfg.hard_stop:
-                kind[i] = MOS
-                events[i]["hard_stop"] += 1
-        xyz_np = xyz.cpu().numpy()
-        for i in range(b):
-            if kind[i] != POINT:
-                continue
-            if cfg.root_check and not current[i]:
-                xyz_np[i] = _verify_root(
-                    xyz_np[i], [lp[i] for lp in logp], trees[i], tok, cfg, events[i]
-                )
-        xyz = torch.from_numpy(xyz_np).to(device)
-        levels = torch.zeros((b, 5), dtype=torch.long, device=device)
-        levels[:, :3] = xyz
-        wl = model.width_logits(f, levels)
-        levels[:, 3] = _pick(wl.float(), cfg, gen)
-        tl = model.thickness_logits(f, levels)
-        levels[:, 4] = _pick(tl.float(), cfg, gen)
-        lv = levels.cpu().numpy()
-        for i in range(b):
-            if kind[i] != POINT:
-                continue
-            if cfg.spline_stop and len(current[i]) + 1 >= cfg.spline_from_point:
-                hist = decode_points(np.array(current[i][-cfg.spline_window :]), tok)[:, :3]
-                pred = extrapolation_weights(len(hist)) @ hist
-                here = decode_points(lv[i : i + 1], tok)[0, :3]
-                if np.linalg.norm(here - pred) > cfg.spline_threshold:
-                    kind[i] = MOS
-                    events[i]["spline_stop"] += 1
-                    continue
-            current[i].append(lv[i])
-        # bookkeeping of finished cards and sequences
-        for i in range(b):
-            if done[i]:
-                continue
-            n_tokens[i] += 1
-            if kind[i] in (MOS, EOS) and current[i]:
-                cards[i].append(current[i])
-                current[i] = []
-            if kind[i] == EOS:
-                done[i] = True
+        mos_l, eos_l = model.stop_logits(f)
+        mos_p = torch.sigmoid(mos_l.float()).cpu().numpy()
+        eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
+        pos = [lg.float() for lg in model.position_logits(f)]
+        xyz = torch.stack([_pick(lg, cfg, gen) for lg in pos], dim=1).cpu().numpy()  # (B, 3)
+        kind = rules.kinds(mos_p, eos_p)
+        xyz = rules.verify_roots(xyz, pos, kind)
+        levels.zero_()
+        levels[:, :3] = torch.from_numpy(xyz).to(device)
+        levels[:, 3] = _pick(model.width_logits(f, levels).float(), cfg, gen)
+        levels[:, 4] = _pick(model.thickness_logits(f, levels).float(), cfg, gen)
+        lv = levels.cpu().numpy().copy()  # the tensor is reused next step
+        kind = rules.spline_stops(lv, kind)
+        n_tokens += ~rules.done
+        rules.record(kind, lv)
         kinds = torch.from_numpy(kind).to(device)
-        levels = levels * (kinds == POINT)[:, None]
-        f = model.step(state, kinds, levels)
+        f = model.step(state, kinds, levels * (kinds == POINT)[:, None])
     out = []
     for i in range(b):
-        if current[i]:
-            cards[i].append(current[i])
-        out.append(_decode(cards[i], tok, cfg, int(n_tokens[i]), events[i]))
+        cards = rules.cards[i] + ([rules.current[i]] if rules.current[i] else [])
+        events = dict(zip(EVENTS, rules.events[i].tolist(), strict=True))
+        ended = "eos" if rules.done[i] else "max_tokens"
+        out.append(_decode(cards, tok, cfg, int(n_tokens[i]), events, ended))
     return out
 
 
-def _verify_root(xyz, logp, tree, tok, cfg, events) -> np.ndarray:
-    dec = decode_points(np.concatenate([xyz, [0, 0]])[None], tok)[0, :3]
-    if tree.query(dec)[0] <= cfg.root_threshold:
-        return xyz
-    cands = _top_combinations(logp, cfg.root_candidates)
-    full = np.concatenate([cands, np.zeros((len(cands), 2), dtype=np.int64)], axis=1)
-    dist = tree.query(decode_points(full, tok)[:, :3])[0]
-    ok = np.nonzero(dist <= cfg.root_threshold)[0]
-    events["root_fixed"] += 1
-    return cands[ok[0]] if len(ok) else cands[int(dist.argmin())]
-
-
-def _decode(cards, tok, cfg: SampleConfig, n_tokens: int, events: dict) -> Generated:
+def _decode(cards, tok, cfg: SampleConfig, n_tokens: int, events: dict, ended: str) -> Generated:
+    table = level_values(tok)
     values, lengths = [], []
     for card in cards:
-        v = decode_points(np.array(card), tok)
+        lv = np.array(card)
+        v = np.stack([table[a][lv[:, a]] for a in range(5)], axis=1)
         if cfg.length_norm and len(v) > cfg.resample_over:
             v = resample_card(v, cfg.resample_to)
             v[:, 3:] = np.maximum(v[:, 3:], 0.0)
@@ -239,7 +305,7 @@ def _decode(cards, tok, cfg: SampleConfig, n_tokens: int, events: dict) -> Gener
         lengths.append(len(v))
     v = np.concatenate(values) if values else np.zeros((0, 5))
     return Generated(
-        v[:, :3], v[:, 3], v[:, 4], np.array(lengths, dtype=np.int64), n_tokens, events
+        v[:, :3], v[:, 3], v[:, 4], np.array(lengths, dtype=np.int64), n_tokens, events, ended
     )
 
 
@@ -256,13 +322,14 @@ def quantize_int8(model: HairTransformer) -> HairTransformer:
 def to_hairstyle(g: Generated, *, hairstyle_id: str = "generated", source: str = ""):
     """A :class:`pipeline.records.Hairstyle` of a generated sample (diamond cards)."""
     from pipeline.records import Hairstyle, Identity
+    from schemas import CardShape
 
     ident = Identity(hairstyle_id, source, "", np.zeros(3), 1.0, "generated")
     c = len(g.card_length)
     return Hairstyle(
         ident,
         g.card_length,
-        ["diamond"] * c,
+        [CardShape.DIAMOND] * c,
         np.zeros(c, np.int8),
         g.points,
         g.width,

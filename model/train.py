@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 from model import checkpoint
 from model.config import TrainConfig, load_config
 from model.data import ShardDataset, bucketed
-from model.network import Batch, HairTransformer, parameter_count
+from model.network import Batch, HairTransformer, LossWeights, parameter_count
 from model.tokenizer import POINT
 from pipeline.layout import default_clouds, metrics_path, model_path
 from pipeline.params import load_params
@@ -44,22 +44,42 @@ def setup_distributed() -> tuple[int, int, torch.device]:
     return rank, world, device
 
 
+def _cpu_has_amx() -> bool:
+    try:
+        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+
+
 def autocast(device: torch.device, precision: str):
-    """bf16 autocast where asked for (``bf16``) or where it pays (``auto``: CUDA with bf16)."""
-    use = precision == "bf16" or (
-        precision == "auto" and device.type == "cuda" and torch.cuda.is_bf16_supported()
-    )
+    """bf16 autocast where asked for (``bf16``) or where it pays (``auto``: CUDA with bf16,
+    or a CPU with AMX bf16 units)."""
+    if precision == "auto":
+        if device.type == "cuda":
+            use = torch.cuda.is_bf16_supported()
+        else:
+            use = _cpu_has_amx()
+    else:
+        use = precision == "bf16"
     if not use:
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
-def lr_at(step: int, cfg: TrainConfig) -> float:
-    """Linear warm-up, then cosine decay to a tenth."""
+def loss_weights(cfg: TrainConfig) -> LossWeights:
+    return LossWeights(cfg.mos_pos_weight, cfg.eos_pos_weight, cfg.label_sigma)
+
+
+def lr_at(step: int, cfg: TrainConfig, progress: float | None = None) -> float:
+    """Linear warm-up, then cosine decay to ``min_lr_ratio`` of the peak; ``progress``
+    (0 to 1, e.g. the share of a time budget spent) overrides the step count's."""
     if step < cfg.warmup_steps:
         return cfg.lr * (step + 1) / cfg.warmup_steps
-    progress = min(1.0, (step - cfg.warmup_steps) / max(1, cfg.max_steps - cfg.warmup_steps))
-    return cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * progress)))
+    if progress is None:
+        progress = (step - cfg.warmup_steps) / max(1, cfg.max_steps - cfg.warmup_steps)
+    progress = min(1.0, max(0.0, progress))
+    cosine = 0.5 * (1.0 + math.cos(math.pi * progress))
+    return cfg.lr * (cfg.min_lr_ratio + (1.0 - cfg.min_lr_ratio) * cosine)
 
 
 def batches_forever(ds: ShardDataset, cfg: TrainConfig):
@@ -80,15 +100,13 @@ def batches_forever(ds: ShardDataset, cfg: TrainConfig):
 @torch.no_grad()
 def evaluate_loss(model: HairTransformer, batches: list[Batch], cfg: TrainConfig, device) -> dict:
     model.eval()
-    tot, parts, n = 0.0, {"ce": 0.0, "mos": 0.0, "eos": 0.0}, 0
+    tot, parts, n = 0.0, {}, 0
     for b in batches:
         with autocast(device, cfg.precision):
-            logits, loss = model(
-                b.to(device), mos_pos_weight=cfg.mos_pos_weight, eos_pos_weight=cfg.eos_pos_weight
-            )
+            logits, loss = model(b.to(device), loss_weights(cfg))
         tot += float(loss)
-        for k in parts:
-            parts[k] += float(logits["parts"][k])
+        for k, v in logits["parts"].items():
+            parts[k] = parts.get(k, 0.0) + float(v)
         n += 1
     model.train()
     return {"loss": tot / max(n, 1), **{k: v / max(n, 1) for k, v in parts.items()}}
@@ -103,8 +121,12 @@ def train(
     resume: str | Path | None = None,
     live_dir: str | Path | None = None,
     progress: bool = True,
+    minutes: float | None = None,
 ) -> dict:
-    """Train ``cfg`` on the train split; returns the final metrics (also ``out/metrics.json``)."""
+    """Train ``cfg`` on the train split; returns the final metrics (also ``out/metrics.json``).
+
+    ``minutes``: a wall-clock budget instead of ``max_steps``; the learning rate then
+    decays over the time spent."""
     rank, world, device = setup_distributed()
     torch.manual_seed(cfg.seed + rank)
     out = Path(out)
@@ -152,16 +174,19 @@ def train(
         )
         live.log_params({"config": json.dumps(cfg.to_dict()), "parameters": parameter_count(model)})
     it = batches_forever(train_ds, cfg)
-    bar = tqdm(
-        range(start, cfg.max_steps), disable=not progress or rank != 0, desc="train", unit="step"
-    )
+    budget = None if minutes is None else 60.0 * minutes
+    n_steps = cfg.max_steps if budget is None else 10**9
+    bar = tqdm(range(start, n_steps), disable=not progress or rank != 0, desc="train", unit="step")
     history = []
     t0, tokens = time.perf_counter(), 0
     metrics: dict = {}
+    cond_params = list(model.condition.parameters())
     for step in bar:
+        elapsed = time.perf_counter() - t0
+        lr = lr_at(step, cfg, None if budget is None else elapsed / budget)
         for g in opt.param_groups:
-            g["lr"] = lr_at(step, cfg)
-        loss_acc = 0.0
+            g["lr"] = lr
+        loss_acc, ce_acc = 0.0, 0.0
         for micro in range(cfg.grad_accum):
             batch = next(it).to(device)
             sync = (
@@ -170,12 +195,15 @@ def train(
                 else ddp.no_sync()
             )
             with sync, autocast(device, cfg.precision):
-                _, loss = ddp(
-                    batch, mos_pos_weight=cfg.mos_pos_weight, eos_pos_weight=cfg.eos_pos_weight
-                )
+                logits, loss = ddp(batch, loss_weights(cfg))
                 (loss / cfg.grad_accum).backward()
             loss_acc += float(loss.detach()) / cfg.grad_accum
+            ce_acc += float(logits["parts"]["ce"]) / cfg.grad_accum
             tokens += int((batch.kind == POINT).sum())
+        # the condition encoder's share of the gradient: is the point cloud used at all?
+        cond_grad = float(
+            torch.norm(torch.stack([p.grad.norm() for p in cond_params if p.grad is not None]))
+        )
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip))
         opt.step()
         opt.zero_grad(set_to_none=True)
@@ -184,11 +212,14 @@ def train(
         row = {
             "step": step + 1,
             "train_loss": loss_acc,
-            "lr": lr_at(step, cfg),
+            "train_ce": ce_acc,
+            "lr": lr,
             "grad_norm": grad_norm,
+            "cond_grad_norm": cond_grad,
             "tokens_per_s": rate,
+            "seconds": time.perf_counter() - t0,
         }
-        last = step + 1 == cfg.max_steps
+        last = step + 1 == n_steps or (budget is not None and row["seconds"] >= budget)
         if val and ((step + 1) % cfg.eval_every == 0 or last or step == start):
             row.update({f"val_{k}": v for k, v in evaluate_loss(model, val, cfg, device).items()})
         history.append(row)
@@ -201,17 +232,25 @@ def train(
             live.next_step()
         if rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or last):
             checkpoint.save(model_path(out), model, cfg, step=step + 1, optimizer=opt)
+        if last:
+            break
     if rank == 0 and history:
         vals = [h for h in history if "val_loss" in h]
         metrics = {
             "steps": history[-1]["step"],
             "train_loss": history[-1]["train_loss"],
+            "train_ce": history[-1]["train_ce"],
             "tokens_per_s": history[-1]["tokens_per_s"],
+            "seconds": history[-1]["seconds"],
             "parameters": parameter_count(model),
         }
         if vals:
             metrics.update(
-                {"val_loss_first": vals[0]["val_loss"], "val_loss": vals[-1]["val_loss"]}
+                {
+                    "val_loss_first": vals[0]["val_loss"],
+                    "val_loss": vals[-1]["val_loss"],
+                    "val_ce": vals[-1]["val_ce"],
+                }
             )
         out.mkdir(parents=True, exist_ok=True)
         metrics_path(out).write_text(json.dumps(metrics, indent=2))

@@ -2,6 +2,13 @@
 
 Tasks are partitions (a few dozen files or one part file each); every task writes its
 own output file and returns only small report rows, so nothing large is gathered.
+
+Worker deaths stay with the file that caused them. A task whose worker dies (segfault,
+out-of-memory kill by the nanny, ``KilledWorker`` after the allowed retries) is run again
+split into one task per file (:class:`Isolation`); a one-file task that still kills its
+worker gets the result its task type gives a crashed file (a ``worker_crashed`` report
+row), and every other file is processed as usual. In this process (``workers: -1``)
+nothing is isolated: a file that crashes the process crashes the run.
 """
 
 from __future__ import annotations
@@ -10,6 +17,8 @@ import logging
 import os
 from collections.abc import Callable, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
 
 from tqdm.auto import tqdm
 
@@ -25,7 +34,31 @@ SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 LOCAL_WORKER_CONFIG = {
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 256 * 2**20,
     "distributed.worker.profile.enabled": False,
+    # a worker past its memory limit is killed (and its file blamed), never paused or
+    # spilled: tasks hold no data worth spilling
+    "distributed.worker.memory.target": False,
+    "distributed.worker.memory.spill": False,
+    "distributed.worker.memory.pause": False,
+    "distributed.worker.memory.terminate": 0.95,
+    # one retry elsewhere (a worker lost for its own reasons), then the task is split
+    "distributed.scheduler.allowed-failures": 1,
 }
+#: loggers of Dask's machinery: a worker's death is reported by the run, not by them
+DASK_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """How to narrow down a task whose worker died.
+
+    ``split(task)`` gives smaller tasks covering it (one file each; a one-file task
+    gives itself), ``crashed(task, message)`` the result of a one-file task that still
+    kills its worker, ``combine(results)`` the task's result from its parts' results.
+    """
+
+    split: Callable[[Any], list]
+    crashed: Callable[[Any, str], Any]
+    combine: Callable[[list], Any]
 
 
 def resolve_scheduler(execution: ExecutionParams) -> str | None:
@@ -40,6 +73,8 @@ def dask_client(execution: ExecutionParams):
         from dask.distributed import Client, LocalCluster
     except ImportError as exc:  # pragma: no cover - a declared dependency
         raise RuntimeError("dask[distributed] is required for parallel stages") from exc
+    for name in DASK_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
     address = resolve_scheduler(execution)
     if address:
         with Client(address) as client:
@@ -55,31 +90,67 @@ def dask_client(execution: ExecutionParams):
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
-            silence_logs=logging.WARNING,
+            silence_logs=logging.CRITICAL,
+            memory_limit=execution.memory_limit,
         ) as cluster,
         Client(cluster) as client,
     ):
         yield client
 
 
-def map_tasks(fn: Callable, tasks: Sequence, *, execution: ExecutionParams, desc: str) -> list:
+def _is_worker_death(exc: BaseException) -> bool:
+    from distributed.scheduler import KilledWorker
+
+    return isinstance(exc, KilledWorker)
+
+
+def map_tasks(
+    fn: Callable,
+    tasks: Sequence,
+    *,
+    execution: ExecutionParams,
+    desc: str,
+    isolation: Isolation | None = None,
+) -> list:
     """``[fn(t) for t in tasks]``, in task order, with a progress bar.
 
-    In this process when ``execution.workers == -1`` (and no scheduler is named) or when
-    there is at most one task; otherwise on Dask.
+    In this process when ``execution.workers == -1`` and no scheduler is named;
+    otherwise on Dask, where a task that kills its worker is narrowed down by
+    ``isolation`` (without one, the worker death is raised).
     """
     tasks = list(tasks)
     in_process = execution.workers < 0 and not resolve_scheduler(execution)
-    if in_process or len(tasks) <= 1:
+    if in_process or not tasks:
         return [fn(t) for t in tqdm(tasks, desc=desc, unit="part", leave=False)]
+    with dask_client(execution) as client:
+        results, dead = _run(client, fn, tasks, desc)
+        if dead and isolation is None:
+            raise dead[0][1]
+        for i, exc in dead:
+            log.warning("%s: a worker died running task %d (%s); one file per task", desc, i, exc)
+            parts = isolation.split(tasks[i])
+            part_results, part_dead = _run(client, fn, parts, f"{desc} (isolating)")
+            for j, part_exc in part_dead:
+                part_results[j] = isolation.crashed(
+                    parts[j], f"{type(part_exc).__name__}: {part_exc}"
+                )
+            results[i] = isolation.combine(part_results)
+        return results
+
+
+def _run(client, fn: Callable, tasks: list, desc: str) -> tuple[list, list]:
+    """Results of every task in order, and (index, exception) of those whose worker died."""
     from dask.distributed import as_completed
 
-    with dask_client(execution) as client:
-        futures = client.map(fn, tasks, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        results: list = [None] * len(tasks)
-        for fut in tqdm(
-            as_completed(futures), total=len(futures), desc=desc, unit="part", leave=False
-        ):
+    futures = client.map(fn, tasks, pure=False)
+    index = {f.key: i for i, f in enumerate(futures)}
+    results: list = [None] * len(tasks)
+    dead = []
+    for fut in tqdm(as_completed(futures), total=len(futures), desc=desc, unit="part", leave=False):
+        try:
             results[index[fut.key]] = fut.result()
-        return results
+        except Exception as exc:
+            if not _is_worker_death(exc):
+                raise
+            dead.append((index[fut.key], exc))
+    return results, sorted(dead, key=lambda d: d[0])

@@ -32,8 +32,15 @@ def part_path(stage_dir: str | Path, index: int) -> Path:
     return Path(stage_dir) / PARTS_DIR / f"part-{index:05d}.parquet"
 
 
+def sub_part_path(part: str | Path, index: int) -> Path:
+    """Part ``index`` of a part split up (one file per task after a worker died); it
+    sorts between its part's neighbours."""
+    part = Path(part)
+    return part.with_name(f"{part.stem}-{index:05d}{part.suffix}")
+
+
 def stage_parts(stage_dir: str | Path) -> list[Path]:
-    """The part files of a stage artifact, in index order."""
+    """The part files of a stage artifact, in order (sub-parts in their part's place)."""
     return sorted((Path(stage_dir) / PARTS_DIR).glob("part-*.parquet"))
 
 

@@ -72,6 +72,9 @@ class MergeParams:
     tolerance: float
     #: faces of smaller area (normalized units^2) are degenerate
     min_face_area: float
+    #: distinct vertices allowed within one tolerance cell; more is a pile, rejected
+    #: (real VRoid hair has at most a few: bits that differ after the node transform)
+    max_cell_vertices: int
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,9 @@ class ExecutionParams:
     scheduler: str | None
     #: LocalCluster worker processes; 0 = one per core; -1 = run in this process
     workers: int
+    #: memory of each LocalCluster worker: past 95% of it the worker is killed and the
+    #: file it held reported as worker_crashed
+    memory_limit: str
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,18 @@ class Identity:
     norm_source: str
 
 
+def hairstyle_id(sha256: str) -> str:
+    """Stable id of a hairstyle: the first 16 hex digits of its file's sha256."""
+    return f"h{sha256[:16]}"
+
+
+def placeholder_identity(source: str, sha256: str) -> Identity:
+    """Identity of a file rejected before it was normalized."""
+    return Identity(
+        hairstyle_id(sha256), source, sha256, np.zeros(3), 1.0, schemas.NormSource.HAIR.value
+    )
+
+
 @dataclass(frozen=True)
 class HairMesh:
     """Hair triangles of one character in normalized units (extract, merge)."""

@@ -117,3 +117,36 @@ def render_characters(rows: Sequence[tuple], out: str | Path) -> Path:
         g = np.concatenate([group, np.full(len(head.faces), n)])
         sheet.append((label, v, f, g, colors))
     return render_sheet(sheet, out)
+
+
+def render_grid(rows: Sequence[Sequence[tuple | None]], out: str | Path, *, dpi: int = 80) -> Path:
+    """A grid of renders: each cell ``(label, vertices, faces, face_group, view)`` or None
+    (left blank). Written atomically as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    n_cols = max(len(r) for r in rows)
+    fig, axes = plt.subplots(
+        len(rows), n_cols, figsize=(2.6 * n_cols, 2.6 * len(rows)), squeeze=False
+    )
+    for r, row in enumerate(rows):
+        for c in range(n_cols):
+            ax = axes[r, c]
+            cell = row[c] if c < len(row) else None
+            if cell is None or len(cell[2]) == 0:
+                ax.axis("off")
+                if cell is not None:
+                    ax.set_title(f"{cell[0]} (empty)", fontsize=7)
+                continue
+            label, v, f, g, view = cell
+            draw_mesh(ax, v, f, g, view=view, title=label)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    tmp.replace(out)
+    return out

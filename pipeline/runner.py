@@ -14,19 +14,22 @@ function takes a :class:`SourceFile`.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 import schemas
-from pipeline.executor import map_tasks
+from pipeline.executor import Isolation, map_tasks
 from pipeline.io import input_files, read_report, reset_dir, write_report, write_table
-from pipeline.layout import part_path, stage_parts
+from pipeline.layout import part_path, stage_parts, sub_part_path
 from pipeline.params import Params, load_params
-from pipeline.records import Rejected, rejected_row
+from pipeline.records import Identity, Rejected, placeholder_identity, rejected_row
 
 log = logging.getLogger(__name__)
 
@@ -95,23 +98,87 @@ def file_part(task: FileTask) -> list[dict]:
     return rows
 
 
+def _chain_name(specs: Sequence[StageSpec]) -> str:
+    return specs[0].name if len(specs) == 1 else f"{specs[0].name}..{specs[-1].name}"
+
+
+def _crash_row(ident: Identity, stage: str, message: str) -> dict:
+    return rejected_row(
+        Rejected(
+            ident,
+            schemas.Reason.WORKER_CRASHED,
+            stage,
+            f"the worker died running this file, twice ({message})",
+        )
+    )
+
+
+def _split_files(task: FileTask) -> list[FileTask]:
+    Path(task.out).unlink(missing_ok=True)  # a part the dead worker may have finished
+    if len(task.files) <= 1:
+        return [task]
+    return [
+        dataclasses.replace(task, files=(f,), out=str(sub_part_path(task.out, j)))
+        for j, f in enumerate(task.files)
+    ]
+
+
+def _crashed_file(task: FileTask, message: str) -> list[dict]:
+    (source,) = task.files
+    path = Path(task.root) / source
+    try:
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        sha = "0" * 64
+    return [_crash_row(placeholder_identity(source, sha), _chain_name(task.specs), message)]
+
+
+def _concat(parts: list[list[dict]]) -> list[dict]:
+    return [r for p in parts for r in p]
+
+
+FILE_ISOLATION = Isolation(split=_split_files, crashed=_crashed_file, combine=_concat)
+
+
 @dataclass(frozen=True)
 class PartTask:
-    """One upstream part through one stage."""
+    """One upstream part (or some of its rows) through one stage."""
 
     spec: StageSpec
     src: str
     out: str
     params: Params
+    rows: tuple[int, ...] | None = None  # all of them
 
 
 def stage_part(task: PartTask) -> list[dict]:
     spec = task.spec
     table = schemas.read_table(task.src, spec.in_schema)
+    if task.rows is not None:
+        table = table.take(pa.array(task.rows, pa.int64()))
     section = getattr(task.params, spec.name)
     kept, rows = _kept_and_rejected([spec.fn(r, section) for r in spec.read(table)])
     write_table(spec.write(kept), task.out)
     return rows
+
+
+def _split_rows(task: PartTask) -> list[PartTask]:
+    Path(task.out).unlink(missing_ok=True)
+    n = pq.ParquetFile(task.src).metadata.num_rows
+    rows = task.rows if task.rows is not None else tuple(range(n))
+    if len(rows) <= 1:
+        return [dataclasses.replace(task, rows=tuple(rows))]
+    return [dataclasses.replace(task, rows=(r,), out=str(sub_part_path(task.out, r))) for r in rows]
+
+
+def _crashed_row(task: PartTask, message: str) -> list[dict]:
+    table = pq.read_table(task.src, columns=["source", "source_sha256"])
+    row = table.slice(task.rows[0], 1).to_pylist()[0]
+    ident = placeholder_identity(row["source"], row["source_sha256"])
+    return [_crash_row(ident, task.spec.name, message)]
+
+
+PART_ISOLATION = Isolation(split=_split_rows, crashed=_crashed_row, combine=_concat)
 
 
 def partitions(files: list[str], size: int) -> list[tuple[str, ...]]:
@@ -129,8 +196,10 @@ def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -
         FileTask(str(root), part, str(part_path(out_dir, i)), params, tuple(specs))
         for i, part in enumerate(partitions(files, params.extract.partition_size))
     ]
-    desc = "+".join(s.name for s in specs[:1]) + ("..." if len(specs) > 1 else "")
-    rows = map_tasks(file_part, tasks, execution=params.execution, desc=desc)
+    desc = _chain_name(specs)
+    rows = map_tasks(
+        file_part, tasks, execution=params.execution, desc=desc, isolation=FILE_ISOLATION
+    )
     write_report([r for part in rows for r in part], out_dir)
     log.info("%s: %d files, %d rejected", desc, len(files), sum(len(p) for p in rows))
     return out_dir
@@ -144,7 +213,9 @@ def run_parts(spec: StageSpec, params: Params, src_dir: str | Path, out_dir: str
         PartTask(spec, str(p), str(part_path(out_dir, i)), params)
         for i, p in enumerate(stage_parts(src_dir))
     ]
-    rows = map_tasks(stage_part, tasks, execution=params.execution, desc=spec.name)
+    rows = map_tasks(
+        stage_part, tasks, execution=params.execution, desc=spec.name, isolation=PART_ISOLATION
+    )
     write_report(read_report(src_dir) + [r for part in rows for r in part], out_dir)
     return out_dir
 

@@ -1,4 +1,8 @@
-"""Uniform surface samples of triangle meshes (open3d), with stable per-hairstyle seeds."""
+"""Uniform surface samples of triangle meshes, with stable per-hairstyle seeds.
+
+trimesh's area-weighted sampler (random barycentric points in faces drawn by area); each
+point takes its triangle's normal, so no neighbourhood estimate is needed.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +20,7 @@ def seed_of(hairstyle_id: str, seed: int) -> int:
 def sample_surface(
     vertices: np.ndarray, faces: np.ndarray, n: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` points uniformly on the surface, with the sampled triangles' normals.
+    """``n`` points uniformly on the surface, with the sampled triangles' unit normals.
 
     Parameters
     ----------
@@ -29,17 +33,11 @@ def sample_surface(
     -------
     points, normals : (n, 3) float64 each
     """
-    try:
-        import open3d as o3d
-    except ImportError as exc:  # pragma: no cover - a declared dependency
-        raise RuntimeError("open3d is required to sample point clouds") from exc
-    o3d.utility.random.seed(seed)
-    mesh = o3d.geometry.TriangleMesh(
-        o3d.utility.Vector3dVector(vertices), o3d.utility.Vector3iVector(faces.astype(np.int32))
-    )
-    mesh.compute_triangle_normals()
-    pcd = mesh.sample_points_uniformly(number_of_points=n, use_triangle_normal=True)
-    return np.asarray(pcd.points), np.asarray(pcd.normals)
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    points, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    return np.asarray(points), mesh.face_normals[face]
 
 
 def sample_points(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> np.ndarray:

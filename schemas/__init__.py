@@ -13,7 +13,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
 
 #: schema-metadata keys
 META_SCHEMA_VERSION = b"animehair.schema_version"
@@ -31,6 +31,8 @@ class Reason(enum.StrEnum):
     OUTLIER_WIDTH_THICKNESS = "outlier_width_thickness"
     TOO_MANY_POINTS = "too_many_points"
     DUPLICATE = "duplicate"
+    #: the file killed every worker that tried it (schema 1.1)
+    WORKER_CRASHED = "worker_crashed"
 
 
 class CardCause(enum.StrEnum):

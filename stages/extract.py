@@ -30,7 +30,14 @@ from pipeline.gltf import (
 )
 from pipeline.io import sha256_bytes
 from pipeline.params import ExtractParams
-from pipeline.records import HairMesh, Identity, Rejected, empty_stats
+from pipeline.records import (
+    HairMesh,
+    Identity,
+    Rejected,
+    empty_stats,
+    hairstyle_id,
+    placeholder_identity,
+)
 from pipeline.runner import SourceFile, StageSpec, run_stage
 from schemas import NormSource, Reason
 
@@ -45,16 +52,6 @@ FACING_BONES = (
     ("leftUpperLeg", "rightUpperLeg"),
 )
 ROT_Y180 = np.diag([-1.0, 1.0, -1.0])
-
-
-def hairstyle_id(sha256: str) -> str:
-    """Stable id of a hairstyle: the first 16 hex digits of its file's sha256."""
-    return f"h{sha256[:16]}"
-
-
-def placeholder_identity(source: str, sha256: str) -> Identity:
-    """Identity of a file rejected before it was normalized."""
-    return Identity(hairstyle_id(sha256), source, sha256, np.zeros(3), 1.0, NormSource.HAIR.value)
 
 
 @dataclass(frozen=True)

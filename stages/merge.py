@@ -2,8 +2,15 @@
 
 glTF exports split vertices along UV seams, so cards are not watertight until the
 copies are welded. Clusters are the connected components of the "closer than the
-tolerance" graph (a KD-tree finds the pairs), so the result does not depend on where
-a grid cell boundary falls; each cluster keeps the position of its first vertex.
+tolerance" graph, so the result does not depend on where a grid cell boundary falls;
+each cluster keeps the position of its first vertex.
+
+Bounded work whatever the file holds:
+- exact copies (the UV seams) are collapsed first by one hash and one sort;
+- near pairs are then looked for among the distinct points only, on a grid of cells one
+  tolerance wide (a pair within the tolerance lies in the same or a neighbouring cell);
+- a cell holding more than ``max_cell_vertices`` distinct points is a pile no real mesh
+  has (it would make the pair search quadratic): the file is rejected, not searched.
 """
 
 from __future__ import annotations
@@ -11,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 import schemas
 from pipeline import records as rec
@@ -23,38 +29,106 @@ from schemas import Reason
 
 STAGE = "merge"
 
+#: odd 64-bit multipliers mixing the three coordinates' bits into one hash
+_MIX = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64)
+#: the 13 neighbour offsets of a cell that come "after" it, plus the cell itself: every
+#: unordered pair of neighbouring cells is visited once
+_HALF_NEIGHBOURS = np.array(
+    [(0, 0, 0)]
+    + [
+        (i, j, k)
+        for i in (-1, 0, 1)
+        for j in (-1, 0, 1)
+        for k in (-1, 0, 1)
+        if (i, j, k) > (0, 0, 0)
+    ],
+    dtype=np.int64,
+)
 
-#: projection axis of the sort-and-sweep pair search (no grid or mesh plane aligns with it)
-SWEEP_AXIS = np.array([0.5773, 0.6109, 0.5420]) / np.linalg.norm([0.5773, 0.6109, 0.5420])
-#: sweep offsets tried before falling back to a KD-tree (many points at one projection)
-MAX_SWEEP = 64
+
+def _cell_hash(cell: np.ndarray) -> np.ndarray:
+    """(n, 3) int64 cell coordinates -> (n,) uint64 hashes."""
+    return (cell.view(np.uint64) * _MIX).sum(axis=1)
 
 
-def close_pairs(vertices: np.ndarray, tolerance: float) -> np.ndarray:
-    """All vertex pairs at most ``tolerance`` apart, (k, 2) int64.
+class DensePile(ValueError):
+    """More distinct vertices within one tolerance cell than any real mesh has."""
 
-    Sort by the projection on one axis and compare each vertex with the next ones in
-    that order while their projections are within the tolerance; points closer than
-    the tolerance are closer in any projection, so no pair is missed. With a tolerance
-    far below the vertex spacing this is a sort and a few vectorized passes.
+
+def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Groups of bit-identical vertices, numbered by first occurrence.
+
+    Returns
+    -------
+    first : (g,) int64, index of each group's first vertex (increasing)
+    group : (n,) int64, group of every vertex
     """
-    proj = vertices @ SWEEP_AXIS
-    order = np.argsort(proj, kind="stable")
-    ps, vs = proj[order], vertices[order]
+    n = len(vertices)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    bits = np.ascontiguousarray(vertices, dtype=np.float64).view(np.uint64).reshape(n, 3)
+    h = (bits * _MIX).sum(axis=1)  # wraps modulo 2^64: a hash of the 24 bytes
+    order = np.argsort(h, kind="stable")
+    hs, vs = h[order], bits[order]
+    # a new group wherever the hash or the bits change (equal hashes of other bits: rare,
+    # and then simply two groups, which the near-pair step joins if they are close)
+    new = np.r_[True, (hs[1:] != hs[:-1]) | (vs[1:] != vs[:-1]).any(axis=1)]
+    label = np.empty(n, dtype=np.int64)
+    label[order] = np.cumsum(new) - 1
+    group = rank_by_first(label)
+    first = np.full(int(group.max()) + 1, n, dtype=np.int64)
+    np.minimum.at(first, group, np.arange(n))
+    return first, group
+
+
+def near_pairs(points: np.ndarray, tolerance: float, *, max_cell_vertices: int) -> np.ndarray:
+    """All pairs of points at most ``tolerance`` apart, (k, 2) int64.
+
+    Raises
+    ------
+    DensePile
+        When a cell one tolerance wide holds more than ``max_cell_vertices`` points.
+    """
+    n = len(points)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    cell = np.floor(points / tolerance).astype(np.int64)
+    # cells are named by a 64-bit hash of their integer coordinates: any extent, any
+    # tolerance; two cells sharing a hash only add candidates the distance test drops
+    key = _cell_hash(cell)
+    order = np.argsort(key, kind="stable")
+    cells, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    if count.max() > max_cell_vertices:
+        raise DensePile(
+            f"{int(count.max())} distinct vertices within {tolerance:g} of each other "
+            f"(more than {max_cell_vertices}: a pile, not a mesh)"
+        )
+    cell_xyz = cell[order[start]]  # integer coordinates of each occupied cell
     found = []
-    for k in range(1, len(vertices)):
-        cand = np.nonzero(ps[k:] - ps[:-k] <= tolerance)[0]
-        if len(cand) == 0:
-            break
-        if k > MAX_SWEEP:
-            return cKDTree(vertices).query_pairs(r=tolerance, output_type="ndarray")
-        d = vs[cand + k] - vs[cand]
-        near = cand[(d * d).sum(axis=1) <= tolerance * tolerance]
-        found.append(np.stack([order[near], order[near + k]], axis=1))
+    for off in _HALF_NEIGHBOURS:
+        target = _cell_hash(cell_xyz + off)
+        j = np.searchsorted(cells, target)
+        hit = np.nonzero((j < len(cells)) & (cells[np.minimum(j, len(cells) - 1)] == target))[0]
+        if len(hit) == 0:
+            continue
+        a_start, a_n = start[hit], count[hit]
+        b_start, b_n = start[j[hit]], count[j[hit]]
+        # every (a, b) member pair of each matched cell pair, without a loop per cell
+        per = a_n * b_n
+        pair_cell = np.repeat(np.arange(len(hit)), per)
+        local = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per)
+        ia = order[a_start[pair_cell] + local // b_n[pair_cell]]
+        ib = order[b_start[pair_cell] + local % b_n[pair_cell]]
+        keep = ia < ib if not off.any() else np.ones(len(ia), dtype=bool)
+        d = points[ia[keep]] - points[ib[keep]]
+        near = (d * d).sum(axis=1) <= tolerance * tolerance
+        found.append(np.stack([ia[keep][near], ib[keep][near]], axis=1))
     return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
 
 
-def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
+def cluster_vertices(
+    vertices: np.ndarray, tolerance: float, *, max_cell_vertices: int = 64
+) -> np.ndarray:
     """Label of each vertex's cluster, labels ordered by each cluster's first vertex.
 
     Parameters
@@ -62,6 +136,8 @@ def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     vertices : (n, 3) float64
     tolerance : float
         Vertices at most this far apart share a cluster (transitively).
+    max_cell_vertices : int
+        See :func:`near_pairs`.
 
     Returns
     -------
@@ -70,10 +146,15 @@ def cluster_vertices(vertices: np.ndarray, tolerance: float) -> np.ndarray:
     n = len(vertices)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    pairs = close_pairs(vertices, tolerance)
-    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    first, group = exact_groups(vertices)
+    distinct = vertices[first]
+    pairs = near_pairs(distinct, tolerance, max_cell_vertices=max_cell_vertices)
+    if len(pairs) == 0:
+        return group  # already numbered by first occurrence
+    g = len(distinct)
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(g, g))
     _, labels = connected_components(graph, directed=False)
-    return rank_by_first(labels)  # the output order follows the input order
+    return rank_by_first(labels[group])  # the output order follows the input order
 
 
 def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> np.ndarray:
@@ -112,7 +193,12 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
 
 
 def merge_vertices(
-    vertices: np.ndarray, faces: np.ndarray, *, tolerance: float, min_area: float = 0.0
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    tolerance: float,
+    min_area: float = 0.0,
+    max_cell_vertices: int = 64,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Weld near vertices, clean faces and drop vertices no face uses.
 
@@ -120,8 +206,13 @@ def merge_vertices(
     -------
     vertices : (n', 3) float64
     faces : (m', 3) int64
+
+    Raises
+    ------
+    DensePile
+        See :func:`near_pairs`.
     """
-    labels = cluster_vertices(vertices, tolerance)
+    labels = cluster_vertices(vertices, tolerance, max_cell_vertices=max_cell_vertices)
     n_clusters = int(labels.max()) + 1 if len(labels) else 0
     # labels are numbered by first occurrence, so the first vertex of each is in order
     _, first = np.unique(labels, return_index=True)
@@ -150,9 +241,16 @@ def merge_vertices_pymeshlab(
 
 
 def merge_mesh(mesh: HairMesh, p: MergeParams) -> HairMesh | Rejected:
-    verts, faces = merge_vertices(
-        mesh.vertices, mesh.faces, tolerance=p.tolerance, min_area=p.min_face_area
-    )
+    try:
+        verts, faces = merge_vertices(
+            mesh.vertices,
+            mesh.faces,
+            tolerance=p.tolerance,
+            min_area=p.min_face_area,
+            max_cell_vertices=p.max_cell_vertices,
+        )
+    except DensePile as exc:
+        return Rejected(mesh.ident, Reason.INVALID_GEOMETRY, STAGE, str(exc), mesh.stats)
     if len(faces) == 0:
         return Rejected(
             mesh.ident,

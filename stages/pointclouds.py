@@ -1,4 +1,4 @@
-"""Point clouds: surface samples with normals of each accepted hairstyle (open3d).
+"""Point clouds: surface samples with normals of each accepted hairstyle.
 
 The surface is the mesh rebuilt from the control points (DESIGN section 5), so the
 model is conditioned on exactly what the representation can express.

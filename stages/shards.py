@@ -74,16 +74,24 @@ def assign_splits(hashes: list[str], p: ShardsParams) -> list[str]:
 
 
 class ShardWriter:
-    """Writes rows into size-capped shards, each under a temporary name until closed."""
+    """Writes rows into size-capped shards of full row groups, each shard under a temporary
+    name until closed.
+
+    Rows are buffered into groups of exactly ``row_group_size`` (the last of a shard may
+    be shorter), so the bytes do not depend on how the input was partitioned.
+    """
 
     def __init__(self, root: Path, p: ShardsParams, metadata: dict[bytes, bytes]):
         self.root = root
         self.p = p
+        self.group = min(p.row_group_size, p.hairstyles_per_shard)
         self.schema = schemas.HAIRSTYLE_SCHEMA.with_metadata(
             {**schemas.HAIRSTYLE_SCHEMA.metadata, **metadata}
         )
         self.index = 0
         self.rows_in_shard = 0
+        self.pending: list[pa.Table] = []
+        self.n_pending = 0
         self.writer: pq.ParquetWriter | None = None
         self.tmp: Path | None = None
         self.paths: list[Path] = []
@@ -102,23 +110,32 @@ class ShardWriter:
             self.index += 1
             self.rows_in_shard = 0
 
+    def _emit(self, n: int) -> None:
+        """Write the first ``n`` pending rows as one row group."""
+        table = pa.concat_tables(self.pending)
+        if self.writer is None:
+            self._open()
+        group = table.slice(0, n).replace_schema_metadata(self.schema.metadata)
+        self.writer.write_table(group, row_group_size=n)
+        rest = table.slice(n)
+        self.pending, self.n_pending = ([rest] if rest.num_rows else []), rest.num_rows
+        self.rows_in_shard += n
+        if self.rows_in_shard >= self.p.hairstyles_per_shard:
+            self._close()
+
+    def _room(self) -> int:
+        return min(self.group, self.p.hairstyles_per_shard - self.rows_in_shard)
+
     def write(self, table: pa.Table) -> None:
-        start = 0
-        while start < table.num_rows:
-            if self.writer is None:
-                self._open()
-            room = self.p.hairstyles_per_shard - self.rows_in_shard
-            chunk = table.slice(start, room)
-            self.writer.write_table(
-                chunk.replace_schema_metadata(self.schema.metadata),
-                row_group_size=self.p.row_group_size,
-            )
-            self.rows_in_shard += chunk.num_rows
-            start += chunk.num_rows
-            if self.rows_in_shard >= self.p.hairstyles_per_shard:
-                self._close()
+        if table.num_rows:
+            self.pending.append(table)
+            self.n_pending += table.num_rows
+        while self.n_pending >= self._room():
+            self._emit(self._room())
 
     def close(self) -> list[Path]:
+        if self.n_pending:
+            self._emit(self.n_pending)
         self._close()
         return self.paths
 

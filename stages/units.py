@@ -191,40 +191,46 @@ def analyze_cards(
     dist = dijkstra(adj, indices=np.nonzero(source)[0], unweighted=True, min_only=True)
     layer = np.where(np.isfinite(dist), dist, -1).astype(np.int64)
 
-    # ring bookkeeping per (component, layer)
+    # ring bookkeeping per (component, layer), ragged: component c's layers occupy
+    # offs[c] .. offs[c] + n_layers[c] - 1, so the work is linear in the vertices however
+    # many components and layers a file has (a dense components x layers table is not)
     n_layers_c = np.zeros(c, dtype=np.int64)
     np.maximum.at(n_layers_c, vcomp[vcand], layer[vcand] + 1)
-    width = int(n_layers_c.max()) + 1
-    key = vcomp * width + layer
-    size = np.bincount(key[vcand], minlength=c * width).reshape(c, width)
+    offs = np.concatenate([[0], np.cumsum(n_layers_c)[:-1]])
+    n_slots = max(int(n_layers_c.sum()), 1)
+    slot_comp = np.repeat(np.arange(c), n_layers_c)  # component of each slot
+    slot_layer = np.arange(len(slot_comp)) - offs[slot_comp]
+    size = np.bincount((offs[vcomp] + layer)[vcand], minlength=n_slots)
+
+    def at(table: np.ndarray, lay: np.ndarray) -> np.ndarray:
+        """table[c, lay[c]] for every component, 0 outside its layers."""
+        ok = (lay >= 0) & (lay < n_layers_c)
+        return np.where(ok, table[np.minimum(offs + np.maximum(lay, 0), n_slots - 1)], 0)
+
     first_ring = a_apex_comp.astype(np.int64)
     last_layer = n_layers_c - 1
     last_ring = last_layer - b_apex_comp.astype(np.int64)
-    k = size[np.arange(c), np.minimum(first_ring, width - 1)]
+    k = at(size, first_ring)
 
     # both end regions sit exactly at the ends of the walk
     in_a = np.bincount(vcomp[region_a], minlength=c)
     a_ok = np.bincount(vcomp[region_a & (layer <= first_ring[vcomp])], minlength=c) == in_a
-    a_ok &= (
-        size[np.arange(c), 0]
-        + np.where(a_apex_comp, size[np.arange(c), np.minimum(1, width - 1)], 0)
-        == in_a
-    )
+    zero, one = np.zeros(c, dtype=np.int64), np.ones(c, dtype=np.int64)
+    a_ok &= at(size, zero) + np.where(a_apex_comp, at(size, one), 0) == in_a
     region_b = (vreg >= 0) & (reg_rank[np.maximum(vreg, 0)] == 1) & vcand
     in_b = np.bincount(vcomp[region_b], minlength=c)
     b_ok = np.bincount(vcomp[region_b & (layer >= last_ring[vcomp])], minlength=c) == in_b
-    tail = size[np.arange(c), np.clip(last_ring, 0, width - 1)] + np.where(
-        b_apex_comp, size[np.arange(c), np.clip(last_layer, 0, width - 1)], 0
-    )
+    tail = at(size, last_ring) + np.where(b_apex_comp, at(size, last_layer), 0)
     b_ok &= tail == in_b
-    b_ok &= np.where(b_apex_comp, size[np.arange(c), np.clip(last_layer, 0, width - 1)] == 1, True)
+    b_ok &= np.where(b_apex_comp, at(size, last_layer) == 1, True)
     b_ok &= last_ring > first_ring
     cause[cand & ~(a_ok & b_ok)] = CAUSE_CODE[CardCause.BAD_ENDS]
 
     # every ring between the ends has k vertices, k in {3, 4}
-    lidx = np.arange(width)[None, :]
-    in_rings = (lidx >= first_ring[:, None]) & (lidx <= last_ring[:, None])
-    ring_ok = np.where(in_rings, size == k[:, None], True).all(axis=1) & np.isin(k, (3, 4))
+    sc, sl = slot_comp, slot_layer
+    in_rings = (sl >= first_ring[sc]) & (sl <= last_ring[sc])
+    off_size = np.bincount(sc[in_rings & (size[: len(sc)] != k[sc])], minlength=c)
+    ring_ok = (off_size == 0) & np.isin(k, (3, 4))
     todo = cause == 0
     cause[todo & ~ring_ok] = CAUSE_CODE[CardCause.IRREGULAR_RING]
 
@@ -234,24 +240,19 @@ def analyze_cards(
     lo = np.minimum(np.minimum(fl[:, 0], fl[:, 1]), fl[:, 2])
     spread = np.maximum(np.maximum(fl[:, 0], fl[:, 1]), fl[:, 2]) - lo
     fcomp = face_component
-    ftodo = todo[fcomp]
-    band_count = np.bincount(
-        (fcomp * width + lo)[ftodo & (spread == 1)], minlength=c * width
-    ).reshape(c, width)
-    flat_count = np.bincount(
-        (fcomp * width + lo)[ftodo & (spread == 0)], minlength=c * width
-    ).reshape(c, width)
+    ftodo = todo[fcomp] & (lo >= 0)
+    fslot = offs[fcomp] + lo
+    band_count = np.bincount(fslot[ftodo & (spread == 1)], minlength=n_slots)[: len(sc)]
+    flat_count = np.bincount(fslot[ftodo & (spread == 0)], minlength=n_slots)[: len(sc)]
     wide = np.bincount(fcomp[ftodo & (spread > 1)], minlength=c)
-    kk = k[:, None]
-    expect_band = np.where((lidx >= first_ring[:, None]) & (lidx < last_ring[:, None]), 2 * kk, 0)
-    expect_band = np.where(a_apex_comp[:, None] & (lidx == 0), kk, expect_band)
-    expect_band = np.where(b_apex_comp[:, None] & (lidx == last_ring[:, None]), kk, expect_band)
-    expect_flat = np.zeros_like(expect_band)
-    expect_flat = np.where(~a_apex_comp[:, None] & (lidx == 0), kk - 2, expect_flat)
-    expect_flat = np.where(
-        ~b_apex_comp[:, None] & (lidx == last_layer[:, None]), kk - 2, expect_flat
-    )
-    band_ok = (band_count == expect_band).all(1) & (flat_count == expect_flat).all(1) & (wide == 0)
+    ks = k[sc]
+    expect_band = np.where((sl >= first_ring[sc]) & (sl < last_ring[sc]), 2 * ks, 0)
+    expect_band = np.where(a_apex_comp[sc] & (sl == 0), ks, expect_band)
+    expect_band = np.where(b_apex_comp[sc] & (sl == last_ring[sc]), ks, expect_band)
+    expect_flat = np.where(~a_apex_comp[sc] & (sl == 0), ks - 2, 0)
+    expect_flat = np.where(~b_apex_comp[sc] & (sl == last_layer[sc]), ks - 2, expect_flat)
+    mismatch = (band_count != expect_band) | (flat_count != expect_flat)
+    band_ok = (np.bincount(sc[mismatch], minlength=c) == 0) & (wide == 0)
     cause[todo & ~band_ok] = CAUSE_CODE[CardCause.BAD_BAND]
 
     todo = cause == 0

@@ -43,8 +43,10 @@ def test_status_and_reason_match_truth(corpus, built):
         if (t["status"], t["reason"]) != (report[src]["status"], report[src]["reason"])
     }
     assert not mismatches
-    # the corpus exercises every reject reason
-    assert {t["reason"] for t in truths.values()} >= {r.value for r in schemas.Reason}
+    # the corpus exercises every reject reason a file's content decides (a worker's death
+    # is the run's, tested in tests/pipeline/test_isolation.py)
+    content = {r.value for r in schemas.Reason} - {schemas.Reason.WORKER_CRASHED}
+    assert {t["reason"] for t in truths.values()} >= content
 
 
 def test_accepted_cards_match_truth(corpus, built):

@@ -16,11 +16,13 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.params import GatesParams, Params, SynthesizeParams, load_params
+from pipeline.executor import map_tasks
+from pipeline.params import ExecutionParams, GatesParams, Params, SynthesizeParams, load_params
 from schemas import Reason, Status
 from stages.synthesize.defects import KINDS, Kind, apply_defects, break_topology
 from stages.synthesize.design import (
@@ -44,6 +46,9 @@ from stages.synthesize.vrm import (
 __all__ = ["KINDS", "Kind", "corpus_plan", "synthesize", "synthesize_character"]
 
 log = logging.getLogger(__name__)
+
+#: characters per synthesis task
+SYNTH_CHUNK = 16
 
 #: kinds rejected for what the file is, not for its cards: their expected reason
 FILE_LEVEL = {
@@ -155,44 +160,84 @@ def _atomic_write(path: Path, data: bytes) -> None:
     tmp.replace(path)
 
 
+@dataclass(frozen=True)
+class _Chunk:
+    out: str
+    indices: tuple[int, ...]
+    kinds: tuple[Kind, ...]
+    params: SynthesizeParams
+    gates: GatesParams
+
+
+def _write(out: Path, index: int, data: bytes, truth: dict) -> dict:
+    truth["sha256"] = hashlib.sha256(data).hexdigest()
+    name = f"vroid_{index:05d}"
+    _atomic_write(out / f"{name}.vrm", data)
+    _atomic_write(out / f"{name}.truth.json", json.dumps(truth, sort_keys=True).encode())
+    return truth
+
+
+def _synthesize_chunk(task: _Chunk) -> list[dict]:
+    """Write the characters of some indices (duplicates are left to :func:`synthesize`)."""
+    out = Path(task.out)
+    return [
+        _write(out, i, *synthesize_character(i, kind, task.params, task.gates))
+        for i, kind in zip(task.indices, task.kinds, strict=True)
+    ]
+
+
 def synthesize(
-    out: str | Path, p: SynthesizeParams, gates: GatesParams = PAPER_GATES
+    out: str | Path,
+    p: SynthesizeParams,
+    gates: GatesParams = PAPER_GATES,
+    *,
+    execution: ExecutionParams | None = None,
 ) -> list[dict]:
     """Write the corpus to ``out``; returns the truths.
 
     The truth's expected status is the one under ``gates`` (the default thresholds, not
-    whatever params.yaml says, so that the corpus does not change with the gates).
+    whatever params.yaml says, so that the corpus does not change with the gates). The
+    characters are independent and made in parallel under ``execution``; each duplicate
+    then copies an accepted character made before it, in index order, so the bytes are
+    those of a sequential run.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plan = corpus_plan(p)
-    truths = []
-    originals: list[tuple[bytes, dict]] = []
+    execution = execution or ExecutionParams(scheduler=None, workers=-1, memory_limit="0")
+    own = [i for i, k in enumerate(plan) if k != Kind.DUPLICATE]
+    tasks = [
+        _Chunk(str(out), tuple(c), tuple(plan[i] for i in c), p, gates)
+        for c in (own[j : j + SYNTH_CHUNK] for j in range(0, len(own), SYNTH_CHUNK))
+    ]
+    made = {
+        t["file"]: t
+        for part in map_tasks(_synthesize_chunk, tasks, execution=execution, desc="synthesize")
+        for t in part
+    }
+    truths, originals = [], []
     for i, kind in enumerate(plan):
-        if kind == Kind.DUPLICATE and originals:
+        name = f"vroid_{i:05d}.vrm"
+        if kind != Kind.DUPLICATE:
+            truth = made[name]
+        elif originals:
             # the same hair geometry as an earlier clean character, re-textured
-            src_data, src_truth = originals[
-                int(np.random.default_rng([p.seed, i]).integers(len(originals)))
-            ]
-            data = retexture(src_data, seed=(p.seed, i))
+            src = originals[int(np.random.default_rng([p.seed, i]).integers(len(originals)))]
+            data = retexture((out / src["file"]).read_bytes(), seed=(p.seed, i))
             truth = {
-                **src_truth,
-                "file": f"vroid_{i:05d}.vrm",
+                **{k: v for k, v in src.items() if k != "sha256"},
+                "file": name,
                 "kind": Kind.DUPLICATE,
                 "status": Status.REJECTED,
                 "reason": Reason.DUPLICATE,
-                "duplicate_of": src_truth["file"],
+                "duplicate_of": src["file"],
             }
-        else:
-            data, truth = synthesize_character(
-                i, Kind.CLEAN if kind == Kind.DUPLICATE else kind, p, gates
-            )
+            truth = _write(out, i, data, truth)
+        else:  # no character to copy yet: a clean one of its own
+            truth = _write(out, i, *synthesize_character(i, Kind.CLEAN, p, gates))
+        if kind != Kind.DUPLICATE or not originals:
             if truth["status"] == Status.ACCEPTED:
-                originals.append((data, truth))
-        truth["sha256"] = hashlib.sha256(data).hexdigest()
-        name = f"vroid_{i:05d}"
-        _atomic_write(out / f"{name}.vrm", data)
-        _atomic_write(out / f"{name}.truth.json", json.dumps(truth, sort_keys=True).encode())
+                originals.append(truth)
         truths.append(truth)
     return truths
 
@@ -205,4 +250,4 @@ def main(params: Params | None = None) -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "SKIPPED").write_text(f"input.dir is {params.input.dir}; no corpus synthesized\n")
         return
-    synthesize(out, params.synthesize)
+    synthesize(out, params.synthesize, execution=params.execution)

@@ -26,7 +26,8 @@ def test_shifted_set_gives_the_shift():
     a = np.unique(_sparse(), axis=0)
     shift = np.array([0.003, -0.004, 0.0])  # |shift| = 0.005, far below the spacing
     b = a + shift
-    assert chamfer(a, b) == pytest.approx(0.005, abs=1e-12)
+    # the sum of both directed means, as the paper's table 1: a 0.005 shift gives 0.01
+    assert chamfer(a, b) == pytest.approx(0.010, abs=1e-12)
     assert hausdorff(a, b) == pytest.approx(0.005, abs=1e-12)
     assert emd(a, b) == pytest.approx(0.005, abs=1e-12)
 
@@ -45,6 +46,20 @@ def test_voxel_iou_counts_cells():
     a = np.array([[0.01, 0.01, 0.01], [0.3, 0.3, 0.3]])
     b = np.array([[0.02, 0.02, 0.02], [-0.3, -0.3, -0.3]])
     assert voxel_iou(a, b) == pytest.approx(1 / 3)
+    # 0.01 and 0.04 share a cell 1/16 wide (0 to 0.0625), not one 1/32 wide (edge 0.03125)
+    c = np.array([[0.01, 0.01, 0.01]])
+    d = np.array([[0.04, 0.04, 0.04]])
+    assert voxel_iou(c, d) == 1.0 and voxel_iou(c, d, res=32) == 0.0
+
+
+def test_emd_subsamples_to_a_thousand_points():
+    rng = np.random.default_rng(5)
+    a, b = rng.uniform(-0.5, 0.5, (5000, 3)), rng.uniform(-0.5, 0.5, (4000, 3))
+    from model.metrics import EMD_POINTS
+
+    assert EMD_POINTS == 1000
+    # seeded: the same subsample gives the same value; another seed another value
+    assert emd(a, b, seed=1) == emd(a, b, seed=1) != emd(a, b, seed=2)
 
 
 def test_card_metrics_match_cards():

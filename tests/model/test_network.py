@@ -8,10 +8,12 @@ import torch
 from model import checkpoint
 from model.config import tiny
 from model.data import Sample, collate
-from model.network import HairTransformer, parameter_count
+from model.network import HairTransformer, LossWeights, parameter_count
 from model.tokenizer import PAD, build_sequence
 
 torch.set_num_threads(2)
+#: the official positive weights
+W = LossWeights(mos_pos_weight=40.0, eos_pos_weight=2000.0)
 
 
 def _samples(n=2, seed=0, n_points=64):
@@ -37,13 +39,16 @@ def test_attention_is_causal():
     batch = collate(_samples(1))
     base = model.run_blocks(
         torch.cat(
-            [model.encode_condition(batch.cloud), model.embed_tokens(batch.kind, batch.levels)], 1
+            [model.encode_condition(batch.cloud)[0], model.embed_tokens(batch.kind, batch.levels)],
+            1,
         )
     )
     changed = batch.levels.clone()
     changed[0, -2] = (changed[0, -2] + 7) % 100
     after = model.run_blocks(
-        torch.cat([model.encode_condition(batch.cloud), model.embed_tokens(batch.kind, changed)], 1)
+        torch.cat(
+            [model.encode_condition(batch.cloud)[0], model.embed_tokens(batch.kind, changed)], 1
+        )
     )
     n_cond = model.cfg.condition.n_latents
     t = batch.kind.shape[1]
@@ -57,15 +62,15 @@ def test_padding_does_not_change_the_loss_of_a_sample():
     alone = collate([s[0]])
     padded = collate(s)
     assert (padded.kind[0] == PAD).any() or len(s[0].seq) == padded.kind.shape[1]
-    logits_a, l_alone = model(alone)
-    logits_b, _ = model(padded)
+    logits_a, l_alone = model(alone, W)
+    logits_b, _ = model(padded, W)
     # every head's outputs for the first sample are the same alone and padded in a batch
     for head in ("x", "y", "z", "width", "thickness", "mos", "eos"):
         n = logits_a[head].shape[0]
         torch.testing.assert_close(logits_a[head], logits_b[head][:n], rtol=1e-4, atol=1e-4)
     # and so is its loss: the mean over a batch of the sample twice
     twice = collate([s[0], s[0]])
-    _, l_twice = model(twice)
+    _, l_twice = model(twice, W)
     torch.testing.assert_close(l_twice, l_alone, rtol=1e-5, atol=1e-5)
 
 
@@ -76,7 +81,7 @@ def test_one_batch_overfits():
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     first = None
     for _ in range(250):
-        _, loss = model(batch)
+        _, loss = model(batch, W)
         first = float(loss.detach()) if first is None else first
         opt.zero_grad()
         loss.backward()
@@ -91,7 +96,7 @@ def test_checkpoint_round_trip(tmp_path):
     again, cfg2, step = checkpoint.load(path)
     again.eval()
     batch = collate(_samples(2))
-    torch.testing.assert_close(model(batch)[0]["x"], again(batch)[0]["x"])
+    torch.testing.assert_close(model(batch, W)[0]["x"], again(batch, W)[0]["x"])
     assert step == 7 and cfg2 == cfg
     assert checkpoint.read_metadata(path)["tokenizer"]
 

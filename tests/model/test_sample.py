@@ -44,14 +44,10 @@ class Scripted(HairTransformer):
         self.t += 1
         return torch.full((kind.shape[0], 1), float(self.t))
 
-    def mos_head(self, f):
-        return torch.where(torch.tensor([int(v) in self.mos_at for v in f[:, 0]]), 9.0, -9.0)[
-            :, None
-        ]
-
-    def eos_head(self, f):
+    def stop_logits(self, f):
+        mos = torch.tensor([9.0 if int(v) in self.mos_at else -9.0 for v in f[:, 0]])
         on = self.eos_from is not None and int(f[0, 0]) >= self.eos_from
-        return torch.full((f.shape[0], 1), 9.0 if on else -9.0)
+        return mos, torch.full((f.shape[0],), 9.0 if on else -9.0)
 
     def position_logits(self, f):
         xyz = self.path(int(f[0, 0]))
@@ -127,7 +123,9 @@ def test_root_verification_takes_the_candidate_near_the_cloud():
 def test_length_normalization():
     model = Scripted(path=_line)
     g = _run(model, dataclasses.replace(BASE, max_tokens=130))
-    assert g.card_length[0] == 80 and g.events["hard_stop"] == 1
+    assert g.card_length[0] == BASE.resample_to and g.events["hard_stop"] == 1
+    paper = dataclasses.replace(BASE, max_tokens=130, resample_over=80, resample_to=80)
+    assert _run(model, paper).card_length[0] == 80
     raw = _run(model, dataclasses.replace(BASE, max_tokens=130, length_norm=False))
     assert raw.card_length[0] == 129
 
@@ -189,5 +187,10 @@ def test_sample_and_evaluate_cli(built, tmp_path):
         == 0
     )
     metrics = json.loads((ev / "metrics.json").read_text())
-    assert metrics["hairstyles"] == 1 and "repr_chamfer" in metrics
+    assert metrics["hairstyles"] == 1
+    # the baselines and the representation's floor, scored on the same hairstyle
+    for method in ("random_train", "retrieval", "floor"):
+        assert metrics[method]["chamfer"]["median"] > 0, method
+    assert metrics["floor"]["chamfer"]["median"] < metrics["random_train"]["chamfer"]["median"]
+    assert set(metrics["model_beats"]) == {"random_train", "retrieval"}
     assert (ev / "per_hairstyle.parquet").exists()

@@ -1,0 +1,160 @@
+"""Does the model learn the distribution? Train on a generated corpus, judge on test hairstyles.
+
+    python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset small]
+
+Synthesizes ``--n`` characters (not timed, cached under .bench/), builds them on the
+stages' Dask cluster, trains the preset for ``--minutes`` of wall clock on this machine,
+then generates greedily for ``--tests`` test hairstyles and scores them against the
+original meshes (the evaluate stage's metrics), beside the baselines measured on the same
+hairstyles: a random training hairstyle, the training hairstyle nearest to the input
+cloud by Chamfer distance, and the representation's own round trip (``floor``). Chance
+is the unigram cross-entropy: per-attribute level frequencies of the training split,
+scored on the validation split like the model's ``val_ce``.
+
+Writes the contact sheet and the training curve (``--docs``, default docs/) and prints,
+as its last line, one JSON object with the figures the README quotes.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from benchmarks.common import CACHE, REPO, corpus, parser
+from model import checkpoint
+from model.config import load_config
+from model.data import ShardDataset, bucketed
+from model.evaluate import EvalConfig, evaluate
+from model.sample import SampleConfig
+from model.tokenizer import encode_points
+from model.train import evaluate_loss, train
+from pipeline.build import build, reference_surface
+from pipeline.layout import POINTCLOUDS_DIR, model_path
+from pipeline.params import default_params
+from pipeline.readers import iter_hairstyles
+
+
+def unigram_ce(root: Path, tok) -> float:
+    """Cross-entropy of the validation points under the training split's per-attribute
+    level frequencies (add-one smoothed), summed over the five attributes."""
+    counts = [np.ones(n) for n in tok.n_levels]
+    for h in iter_hairstyles(root, split="train"):
+        lv = encode_points(h.points, h.width, h.thickness, tok)
+        for a in range(5):
+            counts[a] += np.bincount(lv[:, a], minlength=len(counts[a]))
+    logp = [np.log(c / c.sum()) for c in counts]
+    total, n = 0.0, 0
+    for h in iter_hairstyles(root, split="val"):
+        lv = encode_points(h.points, h.width, h.thickness, tok)
+        total += sum(float(logp[a][lv[:, a]].sum()) for a in range(5))
+        n += len(lv)
+    return -total / max(n, 1)
+
+
+def val_ce(ckpt: Path, root: Path) -> float:
+    """The model's one-hot cross-entropy over every validation hairstyle."""
+    model, cfg, _ = checkpoint.load(ckpt)
+    ds = ShardDataset(
+        root,
+        root / POINTCLOUDS_DIR,
+        split="val",
+        tokenizer=cfg.model.tokenizer,
+        n_points=cfg.model.condition.n_points,
+        seed=cfg.seed + 1,
+        shuffle=False,
+    )
+    batches = list(bucketed(iter(ds), batch_size=cfg.batch_size, bucket_size=10**6, seed=0))
+    return evaluate_loss(model, batches, cfg, torch.device("cpu"))["ce"]
+
+
+def plot_curve(history: list[dict], unigram: float, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    minutes = [h["seconds"] / 60 for h in history]
+    ax.plot(minutes, [h["train_ce"] for h in history], lw=0.6, alpha=0.6, label="train CE")
+    val = [(h["seconds"] / 60, h["val_ce"]) for h in history if "val_ce" in h]
+    if val:
+        ax.plot(*zip(*val, strict=True), "o-", label="val CE (4 batches)")
+    ax.axhline(unigram, color="k", ls="--", lw=1, label=f"unigram CE {unigram:.1f}")
+    ax.axhline(0.75 * unigram, color="r", ls=":", lw=1, label="target: 0.75 x unigram")
+    ax.set_xlabel("minutes of training (2 CPU cores)")
+    ax.set_ylabel("cross-entropy per control point (nats, 5 attributes)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = parser(__doc__)
+    ap.add_argument("--minutes", type=float, default=30.0)
+    ap.add_argument("--n", type=int, default=1000)
+    ap.add_argument("--tests", type=int, default=20)
+    ap.add_argument("--preset", default="small")
+    ap.add_argument("--docs", default=str(REPO / "docs"), help="folder for the pictures")
+    ap.add_argument("--override", default="{}", help="JSON of config keys to override")
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    root = corpus(args.n, seed=21)
+    params = default_params().replace(shards={"test_size": args.tests, "val_size": 20})
+    data = CACHE / f"learn-n{args.n}"
+    t0 = time.perf_counter()
+    if not (data / "DONE").exists():
+        shutil.rmtree(data, ignore_errors=True)
+        build(root, data, params)
+        (data / "DONE").write_text("ok\n")
+    built = time.perf_counter() - t0
+    cfg = load_config(args.preset, json.loads(args.override))
+    out = CACHE / "learn-model"
+    shutil.rmtree(out, ignore_errors=True)
+    metrics = train(cfg, data, data / POINTCLOUDS_DIR, out, minutes=args.minutes, progress=False)
+    history = json.loads((out / "history.json").read_text())
+    ckpt = model_path(out)
+    unigram = unigram_ce(data, cfg.model.tokenizer)
+    vce = val_ce(ckpt, data)
+    t1 = time.perf_counter()
+    ev = evaluate(
+        ckpt,
+        data,
+        data / POINTCLOUDS_DIR,
+        CACHE / "learn-eval",
+        cfg=EvalConfig(args.tests, "test", 0, SampleConfig(temperature=0.0), batch=args.tests),
+        reference=reference_surface(root, params),
+    )
+    sampled = time.perf_counter() - t1
+    docs = Path(args.docs)
+    docs.mkdir(parents=True, exist_ok=True)
+    shutil.copy(CACHE / "learn-eval" / "contact_sheet.png", docs / "learn_contact_sheet.png")
+    plot_curve(history, unigram, docs / "learn_curve.png")
+    med = {m: ev[m]["chamfer"]["median"] for m in ("model", "random_train", "retrieval", "floor")}
+    print(
+        f"build {built:.0f} s, train {metrics['seconds'] / 60:.1f} min "
+        f"({metrics['steps']} steps), sampling + scoring {sampled:.0f} s; "
+        f"failures {ev['failures']}"
+    )
+    print(
+        json.dumps(
+            {
+                "val_ce": round(vce, 3),
+                "unigram_ce": round(unigram, 3),
+                "chamfer": {k: round(v, 5) for k, v in med.items()},
+                "eos_rate": ev["eos_rate"],
+                "cards_ratio": round(ev["cards_ratio"], 3),
+                "minutes": round(metrics["seconds"] / 60, 2),
+                "tokens_per_s": round(metrics["tokens_per_s"], 1),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,71 @@
+"""The two baselines a model is judged against, on the same test hairstyles.
+
+- ``random_train``: a random training hairstyle (seeded per test hairstyle);
+- ``retrieval``: the training hairstyle whose point cloud is nearest to the test
+  hairstyle's input cloud by Chamfer distance.
+
+Both answer with a training hairstyle's stored surface cloud (its rebuilt mesh, as the
+model's predictions are rebuilt meshes). The search runs on seeded subsamples of every
+training cloud, one KD-tree each, built once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+import schemas
+from pipeline import records as rec
+from pipeline.layout import cloud_files
+
+#: points of each training cloud kept for the retrieval search
+SEARCH_POINTS = 1024
+
+
+@dataclass
+class TrainPool:
+    """Subsampled clouds of the training split, for the baselines."""
+
+    ids: list[str]
+    points: list[np.ndarray]  # each (m, 3)
+    trees: list[cKDTree]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def random(self, seed: int) -> str:
+        return self.ids[int(np.random.default_rng(seed).integers(len(self.ids)))]
+
+    def nearest(self, query: np.ndarray, seed: int = 0) -> str:
+        """Id of the training hairstyle of least Chamfer distance to ``query`` (n, 3)."""
+        q = _subsample(query, SEARCH_POINTS, seed)
+        tree = cKDTree(q)
+        best, best_d = None, np.inf
+        for hid, pts, t in zip(self.ids, self.points, self.trees, strict=True):
+            d = t.query(q)[0].mean() + tree.query(pts)[0].mean()
+            if d < best_d:
+                best, best_d = hid, d
+        return best
+
+
+def _subsample(x: np.ndarray, n: int, seed: int) -> np.ndarray:
+    if len(x) <= n:
+        return x
+    return x[np.random.default_rng(seed).choice(len(x), size=n, replace=False)]
+
+
+def train_pool(cloud_dir: str | Path, *, split: str = "train", seed: int = 0) -> TrainPool:
+    """Every ``split`` cloud of a point-cloud folder, subsampled, one file at a time."""
+    ids, points = [], []
+    for path in cloud_files(cloud_dir):
+        table = schemas.read_table(path, schemas.POINTCLOUD_SCHEMA)
+        splits = table.column("split").to_pylist()
+        hids = table.column("hairstyle_id").to_pylist()
+        for hid, sp, p in zip(hids, splits, rec.list_values(table.column("points")), strict=True):
+            if sp == split:
+                ids.append(hid)
+                points.append(_subsample(p.reshape(-1, 3).astype(np.float64), SEARCH_POINTS, seed))
+    return TrainPool(ids, points, [cKDTree(p) for p in points])
