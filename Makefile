@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: repro test install libusb clean-venv gpu-wheels
+.PHONY: repro test install libusb chromium clean-venv gpu-wheels
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -20,12 +20,17 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+# The HTML report's browser test drives the Debian chromium package.
+chromium:
+	@command -v chromium >/dev/null || \
+	  (apt-get update -qq && apt-get install -y -qq chromium)
+
 install: libusb $(STAMP)
 
 repro: install
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/dvc repro
 
-test: install
+test: install chromium
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/python -m pytest
 

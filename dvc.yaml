@@ -39,6 +39,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/runner.py
     - schemas/__init__.py
@@ -48,7 +49,13 @@ stages:
     - extract.include
     - extract.exclude
     - extract.max_vertices
+    - extract.max_faces
+    - extract.max_file_bytes
+    - extract.max_json_bytes
+    - extract.max_nodes
+    - extract.max_primitives
     - extract.partition_size
+    - license.require
     outs:
     - ${extract.out}
   merge:
@@ -59,6 +66,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/runner.py
     - schemas/__init__.py
@@ -78,6 +86,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/runner.py
     - schemas/__init__.py
@@ -92,6 +101,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/runner.py
     - schemas/__init__.py
@@ -109,6 +119,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/runner.py
     - pipeline/shapes.py
@@ -129,6 +140,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/runner.py
     - pipeline/shapes.py
@@ -146,6 +158,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/runner.py
     - pipeline/shapes.py
@@ -159,10 +172,13 @@ stages:
   shards:
     cmd: python -m stages.shards
     deps:
+    - pipeline/dataset_card.py
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
+    - pipeline/statistics.py
     - schemas/__init__.py
     - stages/shards.py
     - ${parameterize.out}
@@ -170,7 +186,13 @@ stages:
     - extract.include
     - extract.exclude
     - extract.max_vertices
+    - extract.max_faces
+    - extract.max_file_bytes
+    - extract.max_json_bytes
+    - extract.max_nodes
+    - extract.max_primitives
     - extract.partition_size
+    - license.require
     - merge.tolerance
     - merge.min_face_area
     - merge.max_cell_vertices
@@ -199,6 +221,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - pipeline/surface.py
     - schemas/__init__.py
@@ -215,6 +238,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/statistics.py
     - schemas/__init__.py
     - stages/stats.py
     - ${shards.out}
@@ -224,12 +248,31 @@ stages:
     metrics:
     - ${stats.metrics}:
         cache: false
+  report:
+    cmd: python -m stages.report
+    deps:
+    - pipeline/arrays.py
+    - pipeline/executor.py
+    - pipeline/html_report.py
+    - pipeline/io.py
+    - pipeline/layout.py
+    - pipeline/params.py
+    - pipeline/provenance.py
+    - pipeline/records.py
+    - pipeline/render.py
+    - pipeline/statistics.py
+    - schemas/__init__.py
+    - stages/report.py
+    - ${shards.out}
+    outs:
+    - ${report.out}
   train:
     cmd: python -m stages.train
     deps:
     - model/
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/records.py
     - schemas/__init__.py
     - stages/train.py
@@ -258,6 +301,7 @@ stages:
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/provenance.py
     - pipeline/readers.py
     - pipeline/records.py
     - pipeline/render.py

@@ -24,8 +24,16 @@ extract:
   out: data/extract
   include: hair
   exclude: hairback
-  max_vertices: 5000000
+  max_vertices: 1000000
+  max_faces: 2000000
+  max_file_bytes: 536870912
+  max_json_bytes: 16777216
+  max_nodes: 65536
+  max_primitives: 4096
   partition_size: 32
+
+license:
+  require: []               # e.g. [redistribution, modification]: reject files that do not grant them
 
 merge:
   out: data/merge
@@ -71,6 +79,9 @@ stats:
   out: plots/stats
   metrics: metrics/stats.json
 
+report:
+  out: data/report
+
 execution:
   scheduler: null
   workers: 0
@@ -79,13 +90,13 @@ execution:
 train:
   out: data/model
   config: tiny
-  max_steps: 120
+  max_steps: null           # null: the preset's own (tiny: 300)
   live: dvclive
 
 evaluate:
   out: data/evaluate
   metrics: metrics/evaluate.json
-  max_hairstyles: 3
-  max_tokens: 2500
+  max_hairstyles: 6
+  max_tokens: 8192
   temperature: 0.0
   seed: 0

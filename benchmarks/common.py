@@ -15,12 +15,18 @@ REAL_VROID = REPO.parent / "shared" / "real-vroid"
 CACHE = REPO / ".bench"
 
 
-def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
-    """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git)."""
+def source_version(*folders: str) -> str:
+    """A short hash of the Python sources under ``folders``: the key of a cached artifact
+    those sources made, so an edit never reuses a stale one."""
     import hashlib
 
-    code = sorted((REPO / "stages" / "synthesize").glob("*.py"))
-    version = hashlib.sha256(b"".join(f.read_bytes() for f in code)).hexdigest()[:8]
+    code = sorted(f for d in folders for f in (REPO / d).rglob("*.py"))
+    return hashlib.sha256(b"".join(f.read_bytes() for f in code)).hexdigest()[:8]
+
+
+def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
+    """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git)."""
+    version = source_version("stages/synthesize")
     tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}-{version}"
     out = CACHE / tag
     if (out / "DONE").exists():

@@ -1,74 +1,137 @@
-"""Geometry speed: hairstyles per second per core for merge -> parameterize.
+"""Per-hairstyle cost of the data path, extract through parameterize, on one core.
 
-    python -m benchmarks.geometry [--n 60]
+    python -m benchmarks.geometry [--n 60] [--runs 5]
 
-Runs in one process (one core) on generated clean characters, with the time split per
-step, then on the real VRoid files. The in-run baseline is pymeshlab's
-``meshing_merge_close_vertices`` on the same meshes (the merge the paper's tooling
-uses), reported as a ratio against our sort-and-sweep merge.
+The real VRoid files (../shared/real-vroid, every valid card kept) and clean generated
+characters (about 22K triangles each), in one process: milliseconds per hairstyle per
+stage, the median of ``--runs`` runs. The in-run baselines are pymeshlab's and trimesh's
+merge (close vertices) and split (connected components) on the same meshes, as ratios
+against ours. The anchor is the official CHARM preprocessing (hair_utils/mesh2tmp.py),
+measured on this kind of machine at 0.6-1.3 s per real hair-only file (0.85 s on
+average over the four real files, side by side with this project): the ratio it gives
+is printed too.
 """
 
 from __future__ import annotations
 
+import statistics
+import time
+
 import numpy as np
 
-from benchmarks.common import REAL_VROID, Timer, corpus, parser
+from benchmarks.common import REAL_VROID, corpus, parser
 from pipeline.build import chain
 from pipeline.io import input_files
 from pipeline.params import Params, default_params
 from pipeline.records import Rejected
-from stages.extract import extract_file
+from pipeline.runner import SourceFile
 from stages.merge import merge_vertices_pymeshlab
 
+#: the official preprocessing, seconds per real hair-only file (issue 12's measurement)
+OFFICIAL_S = 0.85
 
-def run(meshes, p: Params) -> dict[str, float]:
-    """Seconds spent in each stage after extract, over all meshes."""
-    specs = chain()[1:]
-    timers = {s.name: Timer() for s in specs}
-    for record in meshes:
+
+def run_once(files, p: Params) -> dict[str, float]:
+    """Seconds in each stage over all files (one pass)."""
+    specs = chain()
+    times = dict.fromkeys((s.name for s in specs), 0.0)
+    for path in files:
+        record = SourceFile(path, path.name)
         for spec in specs:
-            with timers[spec.name]:
-                record = spec.fn(record, getattr(p, spec.name))
+            t0 = time.perf_counter()
+            record = spec.fn(record, spec.params_of(p))
+            times[spec.name] += time.perf_counter() - t0
             if isinstance(record, Rejected):
                 break
-    return {k: t.total for k, t in timers.items()}
+    return times
 
 
-def report(label: str, meshes, p: Params) -> None:
-    times = run(meshes, p)
-    total = sum(times.values())
-    n = len(meshes)
-    tris = np.mean([len(m.faces) for m in meshes])
-    print(f"\n{label}: {n} hairstyles, {tris:.0f} triangles each on average")
-    for k, v in times.items():
+def table(label: str, files, p: Params, runs: int) -> float:
+    passes = [run_once(files, p) for _ in range(runs + 1)][1:]  # the first warms caches
+    n = len(files)
+    med = {k: statistics.median(r[k] for r in passes) for k in passes[0]}
+    total = statistics.median(sum(r.values()) for r in passes)
+    print(f"\n{label}: {n} files, median of {runs} runs, ms per hairstyle on one core")
+    for k, v in med.items():
         print(f"  {k:<13}{1000 * v / n:8.2f} ms  {100 * v / total:5.1f}%")
-    print(
-        f"  {'total':<13}{1000 * total / n:8.2f} ms  -> {n / total:.1f} hairstyles/s/core (target 30)"
-    )
-    base = Timer()
-    with base:
+    print(f"  {'total':<13}{1000 * total / n:8.2f} ms  -> {n / total:.0f} hairstyles/s/core")
+    return total / n
+
+
+def baselines(files, p: Params) -> None:
+    """pymeshlab's and trimesh's merge and split on the meshes of these files."""
+    import trimesh
+
+    specs = chain(upto="merge")
+    raw = [specs[0].fn(SourceFile(f, f.name), specs[0].params_of(p)) for f in files]
+    meshes = [m for m in raw if not isinstance(m, Rejected)]
+    merged = [specs[1].fn(m, p.merge) for m in meshes]
+    split = chain(upto="split")[-1]
+
+    def timed(fn) -> float:
+        t0 = time.perf_counter()
         for m in meshes:
-            merge_vertices_pymeshlab(m.vertices, m.faces, tolerance=p.merge.tolerance)
-    print(
-        f"  merge: ours {1000 * times['merge'] / n:.2f} ms vs pymeshlab {1000 * base.total / n:.2f} ms"
-        f"  ({base.total / times['merge']:.1f}x)"
+            fn(m)
+        return (time.perf_counter() - t0) / len(meshes)
+
+    ours_merge = timed(lambda m: specs[1].fn(m, p.merge))
+    pml_merge = timed(lambda m: merge_vertices_pymeshlab(m.vertices, m.faces, tolerance=1e-6))
+    tri_merge = timed(
+        lambda m: trimesh.Trimesh(m.vertices, m.faces, process=False).merge_vertices(
+            digits_vertex=6
+        )
     )
+    t0 = time.perf_counter()
+    for m in merged:
+        split.fn(m, p.split)
+    ours_split = (time.perf_counter() - t0) / len(merged)
+    t0 = time.perf_counter()
+    for m in merged:
+        trimesh.Trimesh(m.vertices, m.faces, process=False).split(only_watertight=False)
+    tri_split = (time.perf_counter() - t0) / len(merged)
+    t0 = time.perf_counter()
+    for m in merged:
+        _pymeshlab_split(m.vertices, m.faces)
+    pml_split = (time.perf_counter() - t0) / len(merged)
+    print(
+        f"  merge: ours {1000 * ours_merge:.2f} ms; pymeshlab {1000 * pml_merge:.2f} ms "
+        f"({pml_merge / ours_merge:.1f}x ours); trimesh {1000 * tri_merge:.2f} ms "
+        f"({tri_merge / ours_merge:.1f}x)"
+    )
+    print(
+        f"  split: ours {1000 * ours_split:.2f} ms; pymeshlab {1000 * pml_split:.2f} ms "
+        f"({pml_split / ours_split:.1f}x ours); trimesh {1000 * tri_split:.2f} ms "
+        f"({tri_split / ours_split:.1f}x)"
+    )
+
+
+def _pymeshlab_split(vertices: np.ndarray, faces: np.ndarray) -> int:
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=vertices, face_matrix=faces.astype(np.int32)))
+    ms.generate_splitting_by_connected_components(delete_source_mesh=True)
+    return ms.mesh_number()
 
 
 def main() -> None:
     ap = parser(__doc__)
     ap.add_argument("--n", type=int, default=60)
+    ap.add_argument("--runs", type=int, default=5)
     args = ap.parse_args()
     p = default_params()
-    root = corpus(args.n, clean=True)
-    meshes = [
-        m for f in input_files(root) if hasattr(m := extract_file(root / f, f, p.extract), "faces")
-    ]
-    report("generated", meshes, p)
     if REAL_VROID.exists():
-        real = [extract_file(REAL_VROID / f, f, p.extract) for f in input_files(REAL_VROID)]
-        report("real VRoid files (../shared/real-vroid)", real, p)
-        print("  (paper's released preprocessing: 1 to 4.6 s per real hairstyle on this machine)")
+        real = [REAL_VROID / f for f in input_files(REAL_VROID)]
+        per = table("real VRoid files (../shared/real-vroid)", real, p, args.runs)
+        baselines(real, p)
+        print(
+            f"  the official preprocessing: {OFFICIAL_S:.2f} s per real file -> "
+            f"{OFFICIAL_S / per:.0f}x faster here (target: <= 10 ms, about 85x)"
+        )
+    root = corpus(args.n, clean=True)
+    files = [root / f for f in input_files(root)]
+    table("generated characters (about 22K triangles)", files, p, args.runs)
+    baselines(files[:20], p)
 
 
 if __name__ == "__main__":

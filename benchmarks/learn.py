@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmarks.common import CACHE, REPO, corpus, parser
+from benchmarks.common import CACHE, REPO, corpus, parser, source_version
 from model import checkpoint
 from model.config import load_config
 from model.data import ShardDataset, bucketed
@@ -106,7 +106,7 @@ def main() -> None:
     torch.manual_seed(0)
     root = corpus(args.n, seed=21)
     params = default_params().replace(shards={"test_size": args.tests, "val_size": 20})
-    data = CACHE / f"learn-n{args.n}"
+    data = CACHE / f"learn-n{args.n}-{source_version('schemas', 'pipeline', 'stages')}"
     t0 = time.perf_counter()
     if not (data / "DONE").exists():
         shutil.rmtree(data, ignore_errors=True)

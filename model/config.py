@@ -45,6 +45,8 @@ class ModelConfig:
     ordinal_frequencies: int
     #: the pooled condition added to every token's input too (else only the prefix)
     global_condition: bool = False
+    #: the decoders' logits get an ordinal term over the same Fourier features
+    ordinal_output: bool = False
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
     attr_dim: int = 16
@@ -112,6 +114,7 @@ def tiny() -> TrainConfig:
         decoder_hidden=128,
         ordinal_frequencies=8,
         global_condition=True,
+        ordinal_output=True,
         condition=ConditionConfig(
             n_latents=32, width=128, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=1024
         ),
@@ -139,20 +142,21 @@ def small() -> TrainConfig:
         decoder_hidden=256,
         ordinal_frequencies=8,
         global_condition=True,
+        ordinal_output=True,
         condition=ConditionConfig(
             n_latents=64, width=192, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=2048
         ),
     )
     return TrainConfig(
         model=model,
-        lr=1e-3,
+        lr=2e-3,
         batch_size=4,
         grad_accum=1,
         max_steps=4000,
         warmup_steps=100,
-        eval_every=200,
+        eval_every=50,
         checkpoint_every=500,
-        label_sigma=1.0,
+        label_sigma=0.0,
     )
 
 
@@ -165,6 +169,7 @@ def paper() -> TrainConfig:
         decoder_hidden=768,
         ordinal_frequencies=8,
         global_condition=True,
+        ordinal_output=True,
         condition=ConditionConfig(
             n_latents=256, width=768, n_heads=12, n_self_layers=4, n_frequencies=8, n_points=4096
         ),
@@ -178,7 +183,7 @@ def paper() -> TrainConfig:
         warmup_steps=2000,
         eval_every=2000,
         checkpoint_every=5000,
-        label_sigma=1.0,
+        label_sigma=0.0,
     )
 
 

@@ -21,7 +21,7 @@ import schemas
 from model.network import Batch
 from model.tokenizer import PAD, TokenizerConfig, TokenSequence, build_sequence, encode_points
 from pipeline import records as rec
-from pipeline.layout import cloud_path, shard_files
+from pipeline.layout import cloud_path, shard_files, shard_split
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,12 @@ class ShardDataset(IterableDataset):
         world: int = 1,
         shuffle: bool = True,
     ):
-        self.units = shard_units(shard_dir, cloud_dir)
+        # Only this split's files: ranks must share out the row groups they will read.
+        self.units = [
+            u
+            for u in shard_units(shard_dir, cloud_dir)
+            if split is None or shard_split(u[0]) in (None, split)
+        ]
         self.split, self.tok, self.n_points = split, tokenizer, n_points
         self.seed, self.rank, self.world, self.shuffle = seed, rank, world, shuffle
         self.epoch = 0

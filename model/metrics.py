@@ -81,6 +81,27 @@ def all_metrics(a: np.ndarray, b: np.ndarray, *, seed: int = 0) -> dict[str, flo
     }
 
 
+#: cards compared with each card when matching: the nearest by centroid
+MATCH_CANDIDATES = 8
+
+
+def _match(src: list[np.ndarray], dst: list[np.ndarray], trees_src, trees_dst) -> list[int]:
+    """For every card of ``src`` the card of ``dst`` of least Chamfer distance, among the
+    ``MATCH_CANDIDATES`` nearest by centroid (the least-Chamfer card is one of them
+    unless cards are far larger than their spacing)."""
+    centres = np.array([d.mean(0) for d in dst])
+    k = min(MATCH_CANDIDATES, len(dst))
+    near = cKDTree(centres).query(np.array([s.mean(0) for s in src]), k=k)[1].reshape(len(src), k)
+    out = []
+    for i, cands in enumerate(near):
+        cd = [
+            trees_dst[j].query(src[i])[0].mean() + trees_src[i].query(dst[j])[0].mean()
+            for j in cands
+        ]
+        out.append(int(cands[int(np.argmin(cd))]))
+    return out
+
+
 def card_metrics(
     pred_cards: list[np.ndarray], true_cards: list[np.ndarray], *, seed: int = 0
 ) -> dict:
@@ -90,8 +111,8 @@ def card_metrics(
     if not pred_cards or not true_cards:
         names = ("chamfer", "emd", "hausdorff", "voxel_iou", "voxel_iou_32")
         return {f"card_{k}": float("nan") for k in names}
-    cd = np.array([[chamfer(p, t) for t in true_cards] for p in pred_cards])  # (P, T)
-    pairs = [(i, int(cd[i].argmin())) for i in range(len(pred_cards))]
-    pairs += [(int(cd[:, j].argmin()), j) for j in range(len(true_cards))]
+    tp, tt = [cKDTree(c) for c in pred_cards], [cKDTree(c) for c in true_cards]
+    pairs = list(enumerate(_match(pred_cards, true_cards, tp, tt)))
+    pairs += [(i, j) for j, i in enumerate(_match(true_cards, pred_cards, tt, tp))]
     rows = [all_metrics(pred_cards[i], true_cards[j], seed=seed) for i, j in pairs]
     return {f"card_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]}

@@ -57,6 +57,35 @@ def _mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(inp, hidden), nn.GELU(), nn.Linear(hidden, out))
 
 
+class Decoder(nn.Module):
+    """A 2-layer MLP decoder of one or more attributes' level logits.
+
+    With ``n_frequencies``, each attribute's logits also get an ordinal term: the hidden
+    layer is projected onto the attribute's Fourier features, ``z . phi(level)``, so
+    pointing at a value is one vector, whatever level it falls on (a free output row per
+    level must learn each level's place on its own).
+    """
+
+    def __init__(self, inp: int, hidden: int, levels: list[int], n_frequencies: int = 0):
+        super().__init__()
+        self.levels = list(levels)
+        self.fc1, self.fc2 = nn.Linear(inp, hidden), nn.Linear(hidden, sum(levels))
+        self.ordinal = nn.ModuleList()
+        if n_frequencies:
+            for i, n in enumerate(levels):
+                self.register_buffer(
+                    f"phi_{i}", ordinal_features(n, n_frequencies), persistent=False
+                )
+                self.ordinal.append(nn.Linear(hidden, 2 * n_frequencies, bias=False))
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        h = F.gelu(self.fc1(x))
+        out = list(self.fc2(h).split(self.levels, dim=-1))
+        for i, proj in enumerate(self.ordinal):
+            out[i] = out[i] + proj(h) @ getattr(self, f"phi_{i}").T
+        return out
+
+
 def ordinal_features(n_levels: int, n_frequencies: int) -> torch.Tensor:
     """(n_levels, 2F) sin and cos of ``2^k pi u`` for u = (level + 0.5) / n_levels."""
     u = (torch.arange(n_levels, dtype=torch.float32) + 0.5) / n_levels
@@ -108,9 +137,10 @@ class HairTransformer(nn.Module):
         )
         self.ln_f = nn.LayerNorm(cfg.d_model)
         h = cfg.decoder_hidden
-        self.dec_p = _mlp(cfg.d_model, h, sum(n_levels[:3]))
-        self.dec_w = _mlp(cfg.d_model + 3 * a, h, n_levels[3])
-        self.dec_t = _mlp(cfg.d_model + 4 * a, h, n_levels[4])
+        ordf = cfg.ordinal_frequencies if cfg.ordinal_output else 0
+        self.dec_p = Decoder(cfg.d_model, h, list(n_levels[:3]), ordf)
+        self.dec_w = Decoder(cfg.d_model + 3 * a, h, [n_levels[3]], ordf)
+        self.dec_t = Decoder(cfg.d_model + 4 * a, h, [n_levels[4]], ordf)
         self.mos_head = _mlp(cfg.d_model, h, 1)
         self.eos_head = _mlp(cfg.d_model, h, 1)
         self.apply(self._init)
@@ -175,13 +205,13 @@ class HairTransformer(nn.Module):
     # ------------------------------------------------------------------ heads
 
     def position_logits(self, f: torch.Tensor) -> list[torch.Tensor]:
-        return list(self.dec_p(f).split(list(self.n_levels[:3]), dim=-1))
+        return self.dec_p(f)
 
     def width_logits(self, f: torch.Tensor, pos_levels: torch.Tensor) -> torch.Tensor:
-        return self.dec_w(torch.cat([f, self.embed_attrs(pos_levels, 3)], dim=-1))
+        return self.dec_w(torch.cat([f, self.embed_attrs(pos_levels, 3)], dim=-1))[0]
 
     def thickness_logits(self, f: torch.Tensor, pw_levels: torch.Tensor) -> torch.Tensor:
-        return self.dec_t(torch.cat([f, self.embed_attrs(pw_levels, 4)], dim=-1))
+        return self.dec_t(torch.cat([f, self.embed_attrs(pw_levels, 4)], dim=-1))[0]
 
     def stop_logits(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """MOS and EOS logits, (...,) each."""

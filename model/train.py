@@ -66,6 +66,25 @@ def autocast(device: torch.device, precision: str):
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
+def bound_heap() -> None:
+    """Return freed activation buffers to the OS (glibc only; elsewhere nothing).
+
+    glibc raises its mmap threshold as big blocks are freed, after which the activations of
+    each batch (their sizes change with the sequence lengths) are carved from the heap and
+    fragment it: measured on the small preset, 3.0 GB resident after a dozen steps and
+    9 GB after some hundreds. A fixed 1 MiB threshold keeps them mmapped: 1.2 GB.
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    libc.mallopt(m_mmap_threshold, 1 << 20)
+    libc.mallopt(m_trim_threshold, 64 << 20)
+
+
 def loss_weights(cfg: TrainConfig) -> LossWeights:
     return LossWeights(cfg.mos_pos_weight, cfg.eos_pos_weight, cfg.label_sigma)
 
@@ -128,6 +147,7 @@ def train(
     ``minutes``: a wall-clock budget instead of ``max_steps``; the learning rate then
     decays over the time spent."""
     rank, world, device = setup_distributed()
+    bound_heap()
     torch.manual_seed(cfg.seed + rank)
     out = Path(out)
     model = HairTransformer(cfg.model).to(device)

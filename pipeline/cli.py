@@ -84,13 +84,22 @@ def cmd_mesh(args) -> int:
 
 def cmd_stats(args) -> int:
     from pipeline.layout import report_path, shards_root
-    from stages.stats import compute_stats, format_table
+    from pipeline.statistics import compute_stats, format_table
 
     report = args.report or report_path(shards_root(args.shards))
     summary = compute_stats(args.shards, report=report, plot_dir=args.plots)
     print(format_table(summary))  # noqa: T201
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from pipeline.html_report import write_report_page
+    from pipeline.layout import shards_root
+
+    page = write_report_page(shards_root(args.shards), args.out, _params(args).execution)
+    print(f"report: {page}")  # noqa: T201
     return 0
 
 
@@ -145,6 +154,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", help="report.parquet (default: next to the shards)")
     p.add_argument("--json", help="also write the summary as JSON")
     p.set_defaults(func=cmd_stats)
+
+    p = sub.add_parser("report", help="an HTML page of a shards folder: summary, gallery, rejects")
+    p.add_argument("shards")
+    p.add_argument("--out", required=True, help="folder for index.html and its pictures")
+    parallel(p)
+    p.set_defaults(func=cmd_report)
     return ap
 
 

@@ -39,8 +39,8 @@ SUPPORTED_REQUIRED = {
     "KHR_texture_transform",
     "KHR_materials_emissive_strength",
 }
-#: the largest JSON chunk we parse
-MAX_JSON_BYTES = 64 * 1024 * 1024
+#: the largest JSON chunk parsed unless the caller says otherwise
+MAX_JSON_BYTES = 16 * 1024 * 1024
 
 
 class GltfError(Exception):
@@ -65,7 +65,7 @@ class Document:
     path: Path
 
 
-def _parse_glb(data: bytes, path: Path) -> tuple[dict, bytes | None]:
+def _parse_glb(data: bytes, path: Path, max_json: int) -> tuple[dict, memoryview | None]:
     if len(data) < 20:
         raise _unreadable(f"{path.name}: {len(data)} bytes, too short for a GLB header")
     magic, version, length = struct.unpack_from("<4sII", data, 0)
@@ -81,12 +81,12 @@ def _parse_glb(data: bytes, path: Path) -> tuple[dict, bytes | None]:
         offset += 8
         if clen > length - offset:
             raise _unreadable(f"{path.name}: chunk of {clen} bytes runs past the end of the file")
-        chunk = data[offset : offset + clen]
+        chunk = memoryview(data)[offset : offset + clen]  # no copy of the binary chunk
         offset += clen + (-clen % 4 if ctype == CHUNK_BIN else 0)
         if ctype == CHUNK_JSON and doc is None:
-            if clen > MAX_JSON_BYTES:
+            if clen > max_json:
                 raise _unreadable(f"{path.name}: JSON chunk of {clen} bytes is too large")
-            doc = _parse_json(chunk, path)
+            doc = _parse_json(bytes(chunk), path)
         elif ctype == CHUNK_BIN and binary is None:
             binary = chunk
     if doc is None:
@@ -125,7 +125,9 @@ def _resolve_uri(uri: str, path: Path) -> bytes:
     return target.read_bytes()
 
 
-def load_document(path: str | Path, data: bytes | None = None) -> Document:
+def load_document(
+    path: str | Path, data: bytes | None = None, *, max_json_bytes: int = MAX_JSON_BYTES
+) -> Document:
     """Parse a .glb/.vrm (binary) or .gltf (JSON) file.
 
     Raises
@@ -136,8 +138,10 @@ def load_document(path: str | Path, data: bytes | None = None) -> Document:
     path = Path(path)
     data = path.read_bytes() if data is None else data
     if data[:4] == GLB_MAGIC:
-        doc, binary = _parse_glb(data, path)
+        doc, binary = _parse_glb(data, path, max_json_bytes)
     elif path.suffix.lower() == ".gltf":
+        if len(data) > max_json_bytes:
+            raise _unreadable(f"{path.name}: glTF JSON of {len(data)} bytes is too large")
         doc, binary = _parse_json(data, path), None
     else:
         raise _unreadable(f"{path.name}: neither a GLB container nor glTF JSON")
@@ -287,11 +291,21 @@ def node_matrix(node: dict) -> np.ndarray:
     return m
 
 
-def world_matrices(doc: Document) -> dict[int, np.ndarray]:
-    """World matrix of every node reachable from the default scene (or all roots)."""
+#: nodes read unless the caller says otherwise (VRoid characters have a few hundred)
+MAX_NODES = 65_536
+
+
+def world_matrices(doc: Document, *, max_nodes: int = MAX_NODES) -> dict[int, np.ndarray]:
+    """World matrix of every node reachable from the default scene (or all roots).
+
+    The walk keeps its own stack (no recursion, however deep the chain) and refuses a
+    node reached twice (a cycle or a shared child), so its work is linear in the nodes.
+    """
     nodes = doc.json.get("nodes", [])
     if not isinstance(nodes, list):
         raise _unreadable(f"{doc.path.name}: 'nodes' is not a list")
+    if len(nodes) > max_nodes:
+        raise _unreadable(f"{doc.path.name}: {len(nodes)} nodes exceed the cap of {max_nodes}")
     scenes = doc.json.get("scenes") or []
     scene_idx = doc.json.get("scene", 0)
     if scenes and isinstance(scene_idx, int) and 0 <= scene_idx < len(scenes):

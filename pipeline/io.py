@@ -77,10 +77,11 @@ def write_json(obj, path: str | Path) -> Path:
 
 
 def reset_dir(path: str | Path) -> Path:
-    """Empty a stage's output directory (DVC also removes outs before running a stage)."""
+    """Empty a stage's output directory (DVC also removes outs before running a stage);
+    returns its absolute path (tasks name their files absolutely, for any worker)."""
     import shutil
 
-    path = Path(path)
+    path = Path(path).resolve()
     if path.exists():
         shutil.rmtree(path)
     path.mkdir(parents=True)

@@ -7,7 +7,8 @@ Stage folders (``params.yaml``: ``<stage>.out``)::
 
 A shards folder (the ``shards`` stage's out, or ``animehair build``'s OUT)::
 
-    ROOT/shards/shard-00000.parquet    accepted hairstyles
+    ROOT/shards/shard-train-00000.parquet  accepted hairstyles, one file series per split
+    ROOT/DATASET.md                    the dataset card
     ROOT/report.parquet                one row per input file
     ROOT/metrics.json                  counts by status and reason
     ROOT/pointclouds/                  (build only; DVC keeps them in pointclouds.out)
@@ -57,8 +58,21 @@ def shards_dir(root: str | Path) -> Path:
     return Path(root) / SHARDS_DIR
 
 
-def shard_path(root: str | Path, index: int) -> Path:
-    return shards_dir(root) / f"shard-{index:05d}.parquet"
+def shard_path(root: str | Path, split: str, index: int) -> Path:
+    """Shard ``index`` of one split: each split has files of its own, so readers (and the
+    dataset card's ``configs``) can name a split by a file pattern."""
+    return shards_dir(root) / f"shard-{split}-{index:05d}.parquet"
+
+
+def split_pattern(split: str) -> str:
+    """The shard files of one split, relative to the shards root."""
+    return f"{SHARDS_DIR}/shard-{split}-*.parquet"
+
+
+def shard_split(shard: str | Path) -> str | None:
+    """The split a shard file holds, read off its name (None for a name without one)."""
+    parts = Path(shard).stem.split("-")
+    return parts[1] if len(parts) == 3 and parts[0] == "shard" else None
 
 
 def shard_files(root: str | Path) -> list[Path]:

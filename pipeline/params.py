@@ -60,9 +60,34 @@ class ExtractParams:
     include: str
     #: case-insensitive regex that excludes a primitive (the scalp cap)
     exclude: str
+    #: hair vertices of one file at most (real VRoid hair: 5K-50K); with the face cap,
+    #: what bounds every later stage's memory
     max_vertices: int
+    #: hair triangles of one file at most
+    max_faces: int
+    #: bytes of one input file at most (it is read whole)
+    max_file_bytes: int
+    #: bytes of the glTF JSON at most (parsed into Python objects)
+    max_json_bytes: int
+    #: scene nodes and mesh primitives at most (each costs a Python step)
+    max_nodes: int
+    max_primitives: int
     #: input files per partition (one output part each)
     partition_size: int
+
+
+@dataclass(frozen=True)
+class LicenseParams:
+    #: permissions a file's terms must grant, of redistribution, modification, commercial
+    #: (anything not stated fails); empty: the gate only records the terms
+    require: tuple[str, ...]
+
+    def __post_init__(self):
+        known = ("redistribution", "modification", "commercial")
+        object.__setattr__(self, "require", tuple(self.require))
+        unknown = set(self.require) - set(known)
+        if unknown:
+            raise ValueError(f"license.require: unknown permissions {sorted(unknown)} ({known})")
 
 
 @dataclass(frozen=True)
@@ -137,6 +162,12 @@ class StatsParams:
 
 
 @dataclass(frozen=True)
+class ReportParams:
+    #: folder of the HTML report (index.html, thumbs/, histograms.png)
+    out: str
+
+
+@dataclass(frozen=True)
 class TrainParams:
     out: str
     #: model preset (tiny, small, paper) or a YAML/JSON config file
@@ -174,6 +205,7 @@ class Params:
     input: InputParams
     synthesize: SynthesizeParams
     extract: ExtractParams
+    license: LicenseParams
     merge: MergeParams
     split: SplitParams
     units: UnitsParams
@@ -183,6 +215,7 @@ class Params:
     shards: ShardsParams
     pointclouds: PointcloudsParams
     stats: StatsParams
+    report: ReportParams
     train: TrainParams
     evaluate: EvaluateParams
     execution: ExecutionParams
@@ -213,6 +246,7 @@ class Params:
 #: sections whose values change the shards
 DATA_SECTIONS = (
     "extract",
+    "license",
     "merge",
     "split",
     "units",

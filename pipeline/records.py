@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
+from pipeline.provenance import UNKNOWN, Provenance
 from schemas import STAT_NAMES
 
 
@@ -23,8 +24,9 @@ def empty_stats() -> dict:
 
 @dataclass(frozen=True)
 class Identity:
-    """Who a hairstyle is, and how its coordinates map back to the file's metres:
-    ``metres = normalized / norm_scale + norm_center``."""
+    """Who a hairstyle is, where it comes from and under which terms, and how its
+    coordinates map back to the file's metres: ``metres = normalized / norm_scale +
+    norm_center``."""
 
     hairstyle_id: str
     source: str
@@ -32,6 +34,7 @@ class Identity:
     norm_center: np.ndarray  # (3,) float64
     norm_scale: float
     norm_source: str
+    prov: Provenance = UNKNOWN
 
 
 def hairstyle_id(sha256: str) -> str:
@@ -39,10 +42,10 @@ def hairstyle_id(sha256: str) -> str:
     return f"h{sha256[:16]}"
 
 
-def placeholder_identity(source: str, sha256: str) -> Identity:
+def placeholder_identity(source: str, sha256: str, prov: Provenance = UNKNOWN) -> Identity:
     """Identity of a file rejected before it was normalized."""
     return Identity(
-        hairstyle_id(sha256), source, sha256, np.zeros(3), 1.0, schemas.NormSource.HAIR.value
+        hairstyle_id(sha256), source, sha256, np.zeros(3), 1.0, schemas.NormSource.HAIR.value, prov
     )
 
 
@@ -132,6 +135,7 @@ def report_row(
         "reason": reason,
         "stage": stage,
         "message": message,
+        **ident.prov.row(),
     }
     row.update({k: stats.get(k) for k in STAT_NAMES})
     return row
@@ -195,7 +199,16 @@ def _identity_columns(idents: Sequence[Identity], schema: pa.Schema) -> dict[str
         "norm_center": list_array([i.norm_center for i in idents], pa.float64()),
         "norm_scale": pa.array([i.norm_scale for i in idents], pa.float64()),
         "norm_source": pa.array([i.norm_source for i in idents], pa.string()),
+        **{
+            f.name: pa.array([getattr(i.prov, f.name) for i in idents], f.type)
+            for f in schemas.PROVENANCE_FIELDS
+        },
     }
+
+
+def _read_provenance(table: pa.Table) -> list[Provenance]:
+    cols = {k: table.column(k).to_pylist() for k in schemas.PROVENANCE_NAMES}
+    return [Provenance(**{k: cols[k][i] for k in cols}) for i in range(table.num_rows)]
 
 
 def _read_identities(table: pa.Table) -> list[Identity]:
@@ -203,6 +216,7 @@ def _read_identities(table: pa.Table) -> list[Identity]:
     cols = {k: table.column(k).to_pylist() for k in ("hairstyle_id", "source", "source_sha256")}
     scales = table.column("norm_scale").to_pylist()
     srcs = table.column("norm_source").to_pylist()
+    provs = _read_provenance(table)
     return [
         Identity(
             cols["hairstyle_id"][i],
@@ -211,6 +225,7 @@ def _read_identities(table: pa.Table) -> list[Identity]:
             np.array(centers[i], dtype=np.float64),
             scales[i],
             srcs[i],
+            provs[i],
         )
         for i in range(table.num_rows)
     ]

@@ -150,3 +150,54 @@ def render_grid(rows: Sequence[Sequence[tuple | None]], out: str | Path, *, dpi:
     plt.close(fig)
     tmp.replace(out)
     return out
+
+
+#: thumbnail views: (label, horizontal axis, vertical axis, depth axis toward the viewer)
+THUMB_VIEWS = (("front", 0, 1, 2), ("side", 2, 1, 0))
+
+
+def thumbnail(h, size: int = 128) -> bytes:
+    """A PNG of one hairstyle, front beside side: each card a polyline of its control
+    points, as wide as the card, in its own colour, far cards first. Fast (PIL) and
+    deterministic; ``h`` is a :class:`pipeline.records.Hairstyle`."""
+    import io
+
+    from PIL import Image, ImageDraw
+
+    from pipeline.arrays import card_offsets
+
+    img = Image.new("RGB", (size * len(THUMB_VIEWS), size), (250, 250, 248))
+    draw = ImageDraw.Draw(img)
+    pts, lengths = np.asarray(h.points), np.asarray(h.card_length)
+    if len(pts) == 0:
+        return _png(img, io)
+    lo, hi = pts.min(0), pts.max(0)
+    centre, half = (lo + hi) / 2, 0.55 * max(float((hi - lo).max()), 1e-6)
+    scale = size / (2 * half)
+    colours = (card_colors(len(lengths)) * 255).astype(int)
+    starts = card_offsets(lengths)
+    for v, (_, ax_h, ax_v, ax_d) in enumerate(THUMB_VIEWS):
+        depth = np.array(
+            [pts[s : s + n, ax_d].mean() for s, n in zip(starts, lengths, strict=True)]
+        )
+        for c in np.argsort(depth, kind="stable"):
+            seg = pts[starts[c] : starts[c] + lengths[c]]
+            xs = v * size + (seg[:, ax_h] - centre[ax_h]) * scale + size / 2
+            if ax_h == 2:  # the side view looks along +x: z runs right to left
+                xs = v * size + size / 2 - (seg[:, ax_h] - centre[ax_h]) * scale
+            ys = size / 2 - (seg[:, ax_v] - centre[ax_v]) * scale
+            width = max(
+                1, int(round(float(np.mean(h.width[starts[c] : starts[c] + lengths[c]])) * scale))
+            )
+            draw.line(
+                list(zip(xs.tolist(), ys.tolist(), strict=True)),
+                fill=tuple(colours[c]),
+                width=width,
+            )
+    return _png(img, io)
+
+
+def _png(img, io) -> bytes:
+    buf = io.BytesIO()
+    img.save(buf, format="PNG", optimize=False)
+    return buf.getvalue()

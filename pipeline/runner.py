@@ -20,6 +20,7 @@ import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -46,7 +47,8 @@ class SourceFile:
 class StageSpec:
     """What a per-hairstyle stage is, for the runner.
 
-    ``fn(record, section)`` gets the stage's own params section (``params.<name>``).
+    ``fn(record, section)`` gets the stage's own params section (``params.<name>``),
+    or what ``section(params)`` picks when the stage reads more than its own.
     ``upstream`` names the params section whose ``out`` is the input artifact, or None
     for the stage that reads the input files (``in_schema`` and ``read`` unused then).
     """
@@ -58,6 +60,10 @@ class StageSpec:
     read: Callable[[pa.Table], list] | None
     write: Callable[[Sequence], pa.Table]
     fn: Callable
+    section: Callable[[Params], Any] | None = None
+
+    def params_of(self, params: Params):
+        return self.section(params) if self.section else getattr(params, self.name)
 
 
 def apply_chain(record, specs: Sequence[StageSpec], params: Params):
@@ -65,7 +71,7 @@ def apply_chain(record, specs: Sequence[StageSpec], params: Params):
     for spec in specs:
         if isinstance(record, Rejected):
             return record
-        record = spec.fn(record, getattr(params, spec.name))
+        record = spec.fn(record, spec.params_of(params))
     return record
 
 
@@ -156,7 +162,7 @@ def stage_part(task: PartTask) -> list[dict]:
     table = schemas.read_table(task.src, spec.in_schema)
     if task.rows is not None:
         table = table.take(pa.array(task.rows, pa.int64()))
-    section = getattr(task.params, spec.name)
+    section = spec.params_of(task.params)
     kept, rows = _kept_and_rejected([spec.fn(r, section) for r in spec.read(table)])
     write_table(spec.write(kept), task.out)
     return rows
@@ -189,7 +195,7 @@ def partitions(files: list[str], size: int) -> list[tuple[str, ...]]:
 def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -> Path:
     """Every input file through ``specs``, one output part per partition; the report
     holds the rejects."""
-    root = params.input.dir
+    root = Path(params.input.dir).resolve()  # tasks may run on other machines' workers
     out_dir = reset_dir(out_dir)
     files = input_files(root)
     tasks = [
@@ -207,7 +213,7 @@ def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -
 
 def run_parts(spec: StageSpec, params: Params, src_dir: str | Path, out_dir: str | Path) -> Path:
     """One stage over every part of its upstream artifact."""
-    src_dir = Path(src_dir)
+    src_dir = Path(src_dir).resolve()
     out_dir = reset_dir(out_dir)
     tasks = [
         PartTask(spec, str(p), str(part_path(out_dir, i)), params)

@@ -33,6 +33,8 @@ class Reason(enum.StrEnum):
     DUPLICATE = "duplicate"
     #: the file killed every worker that tried it (schema 1.1)
     WORKER_CRASHED = "worker_crashed"
+    #: its terms lack a permission ``license.require`` names (schema 1.1)
+    LICENSE = "license"
 
 
 class CardCause(enum.StrEnum):
@@ -79,6 +81,21 @@ _f32_list = pa.list_(pa.float32())
 _i32_list = pa.list_(pa.int32())
 
 #: identity of a hairstyle, carried by every per-hairstyle artifact
+#: where a hairstyle comes from and under which terms (pipeline/provenance.py); the
+#: permissions are true, false or null (the file does not say)
+PROVENANCE_FIELDS = [
+    pa.field("title", pa.string()),
+    pa.field("authors", pa.string()),
+    pa.field("license", pa.string()),
+    pa.field("allow_redistribution", pa.bool_()),
+    pa.field("allow_modification", pa.bool_()),
+    pa.field("allow_commercial", pa.bool_()),
+    pa.field("credit_required", pa.bool_()),
+    pa.field("license_url", pa.string()),
+    pa.field("generator", pa.string()),
+]
+PROVENANCE_NAMES = tuple(f.name for f in PROVENANCE_FIELDS)
+
 IDENTITY_FIELDS = [
     pa.field("hairstyle_id", pa.string(), nullable=False),
     pa.field("source", pa.string(), nullable=False),
@@ -86,6 +103,7 @@ IDENTITY_FIELDS = [
     pa.field("norm_center", _f64_list, nullable=False),
     pa.field("norm_scale", pa.float64(), nullable=False),
     pa.field("norm_source", pa.string(), nullable=False),
+    *PROVENANCE_FIELDS,
 ]
 
 #: report counters a hairstyle accumulates on its way through the stages
@@ -166,8 +184,45 @@ HAIRSTYLE_SCHEMA = _schema(
         pa.field("norm_center", _f64_list, nullable=False),
         pa.field("norm_scale", pa.float64(), nullable=False),
         pa.field("norm_source", pa.string(), nullable=False),
+        *PROVENANCE_FIELDS,
     ],
 )
+
+#: unit and meaning of every shard column (the dataset card lists them)
+HAIRSTYLE_FIELD_DOCS = {
+    "hairstyle_id": ("", "stable id: h + the first 16 hex digits of the source file's sha256"),
+    "source": ("", "path of the source file, relative to the input folder"),
+    "source_sha256": ("", "sha256 of the source file's bytes"),
+    "split": ("", "train, val or test: a function of the geometry hash, so copies never straddle"),
+    "n_cards": ("cards", "hair cards of the hairstyle"),
+    "n_points": ("points", "control points of all cards"),
+    "card_length": ("points", "control points of each card, in sequence order"),
+    "card_shape": ("", "original unit shape of each card: diamond or triangle"),
+    "apex_side": (
+        "",
+        "0 for diamonds; for triangles the axis (1 thickness, 2 width) and sign the apex lies on",
+    ),
+    "x": (
+        "normalized",
+        "control point x (character box scaled to [-0.5, 0.5]; +x the character's left)",
+    ),
+    "y": ("normalized", "control point y (up)"),
+    "z": ("normalized", "control point z (the character faces +z)"),
+    "width": ("normalized", "diagonal of the unit along the solved surface normal"),
+    "thickness": ("normalized", "the other diagonal (triangles: twice the height)"),
+    "norm_center": ("metres", "centre of the character box in the file's frame"),
+    "norm_scale": ("1/metres", "normalized = (metres - norm_center) * norm_scale"),
+    "norm_source": ("", "what gave the box: character, skeleton or hair"),
+    "title": ("", "title of the character (VRM meta)"),
+    "authors": ("", "authors, '; '-separated (VRM meta, or the glTF asset copyright)"),
+    "license": ("", "license name (VRM 0.x licenseName, or the VRM 1.0 license)"),
+    "allow_redistribution": ("", "the terms allow redistribution: true, false, null (unknown)"),
+    "allow_modification": ("", "the terms allow modification: true, false, null (unknown)"),
+    "allow_commercial": ("", "the terms allow commercial use: true, false, null (unknown)"),
+    "credit_required": ("", "the terms require credit to the authors: true, false, null"),
+    "license_url": ("", "where the license text is"),
+    "generator": ("", "the glTF asset generator that wrote the file"),
+}
 
 #: parameterize: the hairstyle rows plus the report counters, before splits and dedup
 PARAMETERIZED_SCHEMA = _schema(
@@ -188,6 +243,7 @@ REPORT_SCHEMA = _schema(
         pa.field("reason", pa.string()),
         pa.field("stage", pa.string(), nullable=False),
         pa.field("message", pa.string()),
+        *PROVENANCE_FIELDS,
         *STAT_FIELDS,
     ],
 )

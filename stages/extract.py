@@ -29,7 +29,8 @@ from pipeline.gltf import (
     world_matrices,
 )
 from pipeline.io import sha256_bytes
-from pipeline.params import ExtractParams
+from pipeline.params import ExtractParams, LicenseParams, Params
+from pipeline.provenance import UNKNOWN, Provenance, license_refusal, read_provenance
 from pipeline.records import (
     HairMesh,
     Identity,
@@ -119,9 +120,11 @@ def _positions_bounds(doc: Document, prim: _Prim) -> np.ndarray | None:
 
 
 def _decode_hair(
-    doc: Document, prims: list[_Prim], max_vertices: int
+    doc: Document, prims: list[_Prim], caps: ExtractParams
 ) -> tuple[np.ndarray, np.ndarray]:
-    counts = []
+    """Hair positions and triangles of the primitives; the declared counts are checked
+    against the caps before anything is read."""
+    counts, n_index = [], 0
     for p in prims:
         if p.spec.get("mode", MODE_TRIANGLES) != MODE_TRIANGLES:
             raise GltfError(
@@ -134,9 +137,17 @@ def _decode_hair(
                 Reason.INVALID_GEOMETRY, f"primitive of {p.node_name!r} has no POSITION"
             )
         counts.append(accessor_count(doc, acc_i))
-    if sum(counts) > max_vertices:
+        idx_i = p.spec.get("indices")
+        n_index += accessor_count(doc, idx_i) if isinstance(idx_i, int) else counts[-1]
+    if sum(counts) > caps.max_vertices:
         raise GltfError(
-            Reason.INVALID_GEOMETRY, f"{sum(counts)} hair vertices exceed the cap of {max_vertices}"
+            Reason.INVALID_GEOMETRY,
+            f"{sum(counts)} hair vertices exceed the cap of {caps.max_vertices}",
+        )
+    if n_index // 3 > caps.max_faces:
+        raise GltfError(
+            Reason.INVALID_GEOMETRY,
+            f"{n_index // 3} hair triangles exceed the cap of {caps.max_faces}",
         )
     verts, faces, offset = [], [], 0
     for p, n in zip(prims, counts, strict=True):
@@ -179,15 +190,31 @@ def _faces_minus_z(doc: Document, worlds: dict[int, np.ndarray]) -> bool:
     return vrm_version(doc) == "0.x"
 
 
-def extract_document(doc: Document, source: str, sha256: str, p: ExtractParams) -> HairMesh:
+def extract_document(
+    doc: Document, source: str, sha256: str, p: ExtractParams, prov: Provenance = UNKNOWN
+) -> HairMesh:
     include = re.compile(p.include, re.IGNORECASE)
     exclude = re.compile(p.exclude, re.IGNORECASE)
-    worlds = world_matrices(doc)
+    worlds = world_matrices(doc, max_nodes=p.max_nodes)
+    # primitive instances: one per primitive of the mesh of every node that has one (many
+    # nodes may instance one large mesh, so the meshes alone do not bound the work)
+    meshes, nodes = doc.json.get("meshes", []), doc.json.get("nodes", [])
+    per_mesh = [len(m.get("primitives", [])) if isinstance(m, dict) else 0 for m in meshes]
+    n_prims = sum(
+        per_mesh[m]
+        for i in worlds
+        if isinstance(m := nodes[i].get("mesh"), int) and 0 <= m < len(per_mesh)
+    )
+    if n_prims > p.max_primitives:
+        raise GltfError(
+            Reason.UNREADABLE,
+            f"{n_prims} mesh primitive instances exceed the cap of {p.max_primitives}",
+        )
     prims = _primitives(doc, worlds)
     hair = [q for q in prims if _is_hair(q, include, exclude)]
     if not hair:
         raise GltfError(Reason.NO_HAIR, f"no primitive's material or node matches {p.include!r}")
-    vertices, faces = _decode_hair(doc, hair, p.max_vertices)
+    vertices, faces = _decode_hair(doc, hair, p)
 
     rest = [q for q in prims if q not in hair]
     others = [c for q in rest if (c := _positions_bounds(doc, q)) is not None]
@@ -217,15 +244,36 @@ def extract_document(doc: Document, source: str, sha256: str, p: ExtractParams) 
     scale = 1.0 / extent
     rot = ROT_Y180 if _faces_minus_z(doc, worlds) else np.eye(3)
     normalized = ((vertices - center) * scale) @ rot.T
-    ident = Identity(hairstyle_id(sha256), source, sha256, rot @ center, scale, source_kind.value)
+    ident = Identity(
+        hairstyle_id(sha256), source, sha256, rot @ center, scale, source_kind.value, prov
+    )
     stats = empty_stats()
     return HairMesh(ident, normalized, faces.astype(np.int64), stats)
 
 
-def extract_file(path: str | Path, source: str, p: ExtractParams, *, strict: bool = False):
-    """One input file -> :class:`HairMesh` or :class:`Rejected`; never raises unless strict."""
+def extract_file(
+    path: str | Path,
+    source: str,
+    p: ExtractParams,
+    *,
+    require: tuple[str, ...] = (),
+    strict: bool = False,
+):
+    """One input file -> :class:`HairMesh` or :class:`Rejected`; never raises unless strict.
+
+    ``require``: permissions the file's terms must grant (:mod:`pipeline.provenance`),
+    else it is rejected with reason ``license`` before any geometry is read.
+    """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > p.max_file_bytes:
+            return Rejected(
+                placeholder_identity(source, "0" * 64),
+                Reason.UNREADABLE,
+                STAGE,
+                f"{size} bytes exceed the file-size cap of {p.max_file_bytes}",
+            )
         data = path.read_bytes()
     except OSError as exc:
         if strict:
@@ -234,13 +282,18 @@ def extract_file(path: str | Path, source: str, p: ExtractParams, *, strict: boo
             placeholder_identity(source, "0" * 64), Reason.UNREADABLE, STAGE, f"cannot read: {exc}"
         )
     sha = sha256_bytes(data)
+    prov = UNKNOWN
     try:
-        doc = load_document(path, data)
-        return extract_document(doc, source, sha, p)
+        doc = load_document(path, data, max_json_bytes=p.max_json_bytes)
+        prov = read_provenance(doc.json)
+        refusal = license_refusal(prov, require)
+        if refusal:
+            return Rejected(placeholder_identity(source, sha, prov), Reason.LICENSE, STAGE, refusal)
+        return extract_document(doc, source, sha, p, prov)
     except GltfError as exc:
         if strict:
             raise
-        return Rejected(placeholder_identity(source, sha), exc.reason, STAGE, exc.message)
+        return Rejected(placeholder_identity(source, sha, prov), exc.reason, STAGE, exc.message)
     except (
         ValueError,
         TypeError,
@@ -256,15 +309,27 @@ def extract_file(path: str | Path, source: str, p: ExtractParams, *, strict: boo
             raise
         log.warning("%s: unreadable (%s: %s)", source, type(exc).__name__, exc)
         return Rejected(
-            placeholder_identity(source, sha),
+            placeholder_identity(source, sha, prov),
             Reason.UNREADABLE,
             STAGE,
             f"malformed glTF ({type(exc).__name__}: {exc})",
         )
 
 
-def extract_source(src: SourceFile, p: ExtractParams) -> HairMesh | Rejected:
-    return extract_file(src.path, src.source, p)
+@dataclass(frozen=True)
+class ExtractInputs:
+    """The params extract reads: its own section and the license requirement."""
+
+    extract: ExtractParams
+    license: LicenseParams
+
+
+def extract_inputs(params: Params) -> ExtractInputs:
+    return ExtractInputs(params.extract, params.license)
+
+
+def extract_source(src: SourceFile, p: ExtractInputs) -> HairMesh | Rejected:
+    return extract_file(src.path, src.source, p.extract, require=p.license.require)
 
 
 SPEC = StageSpec(
@@ -275,6 +340,7 @@ SPEC = StageSpec(
     read=None,
     write=rec.hair_meshes_to_table,
     fn=extract_source,
+    section=extract_inputs,
 )
 
 

@@ -7,8 +7,10 @@ each cluster keeps the position of its first vertex.
 
 Bounded work whatever the file holds:
 - exact copies (the UV seams) are collapsed first by one hash and one sort;
-- near pairs are then looked for among the distinct points only, on a grid of cells one
-  tolerance wide (a pair within the tolerance lies in the same or a neighbouring cell);
+- near pairs are then looked for among the distinct points only: a sort-and-sweep along
+  one axis, which after the collapse ends in a pass or two on real meshes, at most
+  ``MAX_SWEEP`` passes; beyond that, on a grid of cells one tolerance wide (a pair within
+  the tolerance lies in the same or a neighbouring cell);
 - a cell holding more than ``max_cell_vertices`` distinct points is a pile no real mesh
   has (it would make the pair search quadratic): the file is rejected, not searched.
 """
@@ -51,6 +53,12 @@ def _cell_hash(cell: np.ndarray) -> np.ndarray:
     return (cell.view(np.uint64) * _MIX).sum(axis=1)
 
 
+#: projection axis of the sweep (no grid or mesh plane aligns with it)
+SWEEP_AXIS = np.array([0.5773, 0.6109, 0.5420]) / np.linalg.norm([0.5773, 0.6109, 0.5420])
+#: sweep passes before the grid takes over (each pass is one vectorized comparison)
+MAX_SWEEP = 8
+
+
 class DensePile(ValueError):
     """More distinct vertices within one tolerance cell than any real mesh has."""
 
@@ -73,12 +81,37 @@ def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # a new group wherever the hash or the bits change (equal hashes of other bits: rare,
     # and then simply two groups, which the near-pair step joins if they are close)
     new = np.r_[True, (hs[1:] != hs[:-1]) | (vs[1:] != vs[:-1]).any(axis=1)]
-    label = np.empty(n, dtype=np.int64)
-    label[order] = np.cumsum(new) - 1
-    group = rank_by_first(label)
-    first = np.full(int(group.max()) + 1, n, dtype=np.int64)
-    np.minimum.at(first, group, np.arange(n))
-    return first, group
+    run = np.cumsum(new) - 1  # group of each sorted vertex, in hash order
+    # the stable sort keeps each run's members in input order: its head is the first
+    heads = order[new]
+    rank = np.empty(len(heads), dtype=np.int64)
+    rank[np.argsort(heads, kind="stable")] = np.arange(len(heads))
+    group = np.empty(n, dtype=np.int64)
+    group[order] = rank[run]
+    return np.sort(heads), group
+
+
+def _sweep_pairs(points: np.ndarray, tolerance: float) -> np.ndarray | None:
+    """Pairs by sort-and-sweep along ``SWEEP_AXIS``, or None after ``MAX_SWEEP`` passes.
+
+    Points closer than the tolerance are closer along any axis, so comparing each point
+    with the next ones in projection order while the projections are within the
+    tolerance misses no pair.
+    """
+    proj = points @ SWEEP_AXIS
+    order = np.argsort(proj, kind="stable")
+    ps, vs = proj[order], points[order]
+    found = []
+    for k in range(1, len(points)):
+        cand = np.nonzero(ps[k:] - ps[:-k] <= tolerance)[0]
+        if len(cand) == 0:
+            break
+        if k > MAX_SWEEP:
+            return None
+        d = vs[cand + k] - vs[cand]
+        near = cand[(d * d).sum(axis=1) <= tolerance * tolerance]
+        found.append(np.stack([order[near], order[near + k]], axis=1))
+    return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
 
 
 def near_pairs(points: np.ndarray, tolerance: float, *, max_cell_vertices: int) -> np.ndarray:
@@ -92,6 +125,9 @@ def near_pairs(points: np.ndarray, tolerance: float, *, max_cell_vertices: int) 
     n = len(points)
     if n < 2:
         return np.zeros((0, 2), dtype=np.int64)
+    swept = _sweep_pairs(points, tolerance)
+    if swept is not None:
+        return swept
     cell = np.floor(points / tolerance).astype(np.int64)
     # cells are named by a 64-bit hash of their integer coordinates: any extent, any
     # tolerance; two cells sharing a hash only add candidates the distance test drops

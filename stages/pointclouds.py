@@ -88,7 +88,7 @@ def build_pointclouds(shards_root: str | Path, out_dir: str | Path, params: Para
     out_dir = reset_dir(out_dir)
     tasks = [
         CloudTask(str(shard), g, str(cloud_path(out_dir, si, g)), params.pointclouds)
-        for si, shard in enumerate(shard_files(shards_root))
+        for si, shard in enumerate(shard_files(Path(shards_root).resolve()))
         for g in range(pq.ParquetFile(shard).num_row_groups)
     ]
     return sum(map_tasks(cloud_part, tasks, execution=params.execution, desc="pointclouds"))

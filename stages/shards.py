@@ -2,7 +2,8 @@
 
 Output layout (DESIGN section 4)::
 
-    OUT/shards/shard-00000.parquet   hairstyles, HAIRSTYLE_SCHEMA, zstd
+    OUT/shards/shard-SPLIT-00000.parquet  hairstyles of one split, HAIRSTYLE_SCHEMA, zstd
+    OUT/DATASET.md                   the dataset card (pipeline/dataset_card.py)
     OUT/report.parquet               one row per input file
     OUT/metrics.json                 counts by status and reason, shard summary
 
@@ -20,13 +21,16 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
 from pipeline import records as rec
+from pipeline.dataset_card import write_card
 from pipeline.io import atomic_path, parquet_options, read_report, write_json, write_report
 from pipeline.layout import metrics_path, shard_path, shards_dir, stage_parts
 from pipeline.params import Params, ShardsParams, load_params
+from pipeline.provenance import Provenance
 from pipeline.records import report_row
 from schemas import META_PARAMS_HASH, Reason, Status
 
@@ -81,8 +85,8 @@ class ShardWriter:
     be shorter), so the bytes do not depend on how the input was partitioned.
     """
 
-    def __init__(self, root: Path, p: ShardsParams, metadata: dict[bytes, bytes]):
-        self.root = root
+    def __init__(self, root: Path, split: str, p: ShardsParams, metadata: dict[bytes, bytes]):
+        self.root, self.split = root, split
         self.p = p
         self.group = min(p.row_group_size, p.hairstyles_per_shard)
         self.schema = schemas.HAIRSTYLE_SCHEMA.with_metadata(
@@ -97,7 +101,7 @@ class ShardWriter:
         self.paths: list[Path] = []
 
     def _open(self) -> None:
-        path = shard_path(self.root, self.index)
+        path = shard_path(self.root, self.split, self.index)
         self.tmp = atomic_path(path)
         self.writer = pq.ParquetWriter(self.tmp, self.schema, **parquet_options(self.schema))
         self.paths.append(path)
@@ -180,7 +184,7 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
         b"animehair.n_hairstyles": str(len(keep)).encode(),
         **{f"animehair.n_{s}".encode(): str(counts.get(s, 0)).encode() for s in SPLITS},
     }
-    writer = ShardWriter(out_dir, p, meta)
+    writers = {s: ShardWriter(out_dir, s, p, meta) for s in SPLITS}
     report = read_report(param_dir)
     rank = {(pi, ri): n for n, (_s, pi, ri, _h, _i) in enumerate(entries)}
     n_points = 0
@@ -192,7 +196,8 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
         for ri, row in enumerate(info):
             key = (pi, ri)
             stats = {k: row.get(k) for k in schemas.STAT_NAMES}
-            ident = rec.Identity(row["hairstyle_id"], row["source"], "", np.zeros(3), 1.0, "")
+            prov = Provenance(**{k: row[k] for k in schemas.PROVENANCE_NAMES})
+            ident = rec.Identity(row["hairstyle_id"], row["source"], "", np.zeros(3), 1.0, "", prov)
             if key in duplicates:
                 src, hid = duplicates[key]
                 report.append(
@@ -223,12 +228,16 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
             continue
         order = sorted(range(len(kept_rows)), key=lambda i: rank[(pi, kept_rows[i])])
         rows = table.take(pa.array([kept_rows[i] for i in order], pa.int64()))
-        rows = rows.append_column("split", pa.array([kept_splits[i] for i in order], pa.string()))
-        writer.write(rows.select(schemas.HAIRSTYLE_SCHEMA.names).cast(schemas.HAIRSTYLE_SCHEMA))
-    shard_paths = writer.close()
+        split_col = pa.array([kept_splits[i] for i in order], pa.string())
+        rows = rows.append_column("split", split_col)
+        rows = rows.select(schemas.HAIRSTYLE_SCHEMA.names).cast(schemas.HAIRSTYLE_SCHEMA)
+        for s, w in writers.items():
+            w.write(rows.filter(pc.equal(split_col, s)))
+    shard_paths = [path for w in writers.values() for path in w.close()]
     write_report(report, out_dir)
     metrics = summarize(report, n_shards=len(shard_paths), n_points=n_points, split_counts=counts)
     write_json(metrics, metrics_path(out_dir))
+    write_card(out_dir, report, metrics, params.hash())
     return metrics
 
 

@@ -57,7 +57,7 @@ def test_stats_prints_and_plots(built, tmp_path, capsys):
     png = tmp_path / "histograms.png"
     assert png.read_bytes()[:4] == b"\x89PNG"
     counts = np.loadtxt(tmp_path / "hist_cards.csv", delimiter=",", skiprows=1)
-    n = pq.read_metadata(next((built / "shards").glob("*.parquet"))).num_rows
+    n = sum(pq.read_metadata(f).num_rows for f in (built / "shards").glob("*.parquet"))
     assert counts[:, 1].sum() == n
 
 

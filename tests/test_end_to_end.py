@@ -44,8 +44,9 @@ def test_status_and_reason_match_truth(corpus, built):
     }
     assert not mismatches
     # the corpus exercises every reject reason a file's content decides (a worker's death
-    # is the run's, tested in tests/pipeline/test_isolation.py)
-    content = {r.value for r in schemas.Reason} - {schemas.Reason.WORKER_CRASHED}
+    # is the run's, tests/pipeline/test_isolation.py; the license gate is off by default,
+    # tests/stages/test_provenance.py)
+    content = {r.value for r in schemas.Reason} - {schemas.Reason.WORKER_CRASHED, "license"}
     assert {t["reason"] for t in truths.values()} >= content
 
 

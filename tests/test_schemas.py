@@ -20,6 +20,7 @@ def test_every_reason_and_cause_is_listed():
         "too_many_points",
         "duplicate",
         "worker_crashed",
+        "license",
     }
     names = set(schemas.REPORT_SCHEMA.names)
     assert {f"n_cards_{c.value}" for c in schemas.CardCause} <= names

@@ -32,9 +32,11 @@ from stages.synthesize.design import (
     Character,
     design_hairstyle,
 )
+from stages.synthesize.terms import draw_terms
 from stages.synthesize.truth import PAPER_GATES, expected
 from stages.synthesize.tubes import build_hair, uv_seam
 from stages.synthesize.vrm import (
+    GENERATOR,
     HAIR_MATERIALS,
     body_mesh,
     retexture,
@@ -113,7 +115,8 @@ def synthesize_character(
             if kind == Kind.NAN and m == 0:
                 prim_v[len(prim_v) // 2] = np.nan
             hair_parts.append((HAIR_MATERIALS[m], (prim_v, inverse.reshape(-1, 3), uv[used])))
-    data, facts = write_vrm(char, hair_parts, body, cap, texture)
+    meta, terms = draw_terms(p.seed, index, vrm0=char.vrm0, title=char.name)
+    data, facts = write_vrm(char, hair_parts, body, cap, texture, meta)
     pts = facts["world_points"]
     pts = pts[np.isfinite(pts).all(axis=1)]
     lo, hi = pts.min(0), pts.max(0)
@@ -124,6 +127,7 @@ def synthesize_character(
         "file": f"{char.name}.vrm",
         "kind": kind,
         "vrm_version": "0.x" if char.vrm0 else "1.0",
+        "terms": {**terms, "generator": GENERATOR},
         "skinned": char.skinned,
         "norm_center": canonical_center.tolist(),
         "norm_scale": nscale,
@@ -201,7 +205,7 @@ def synthesize(
     then copies an accepted character made before it, in index order, so the bytes are
     those of a sequential run.
     """
-    out = Path(out)
+    out = Path(out).resolve()  # the chunks may run on other machines' workers
     out.mkdir(parents=True, exist_ok=True)
     plan = corpus_plan(p)
     execution = execution or ExecutionParams(scheduler=None, workers=-1, memory_limit="0")

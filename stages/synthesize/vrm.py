@@ -18,6 +18,8 @@ from stages.synthesize.design import BODY_HEIGHT, HEAD_CENTER, HEAD_RADIUS, SKEL
 BODY_NAME = "N00_000_00_Body_00_SKIN"
 HAIRBACK_NAME = "N00_000_00_HairBack_00_HAIR"
 HAIR_NODE = "Hair001"
+#: asset.generator of every generated file
+GENERATOR = "animehair synthesize"
 #: hair materials as VRoid names them
 HAIR_MATERIALS = [f"N00_000_Hair_00_HAIR_0{i} (Instance)" for i in (1, 2, 3)]
 
@@ -72,7 +74,9 @@ def skeleton_world(scale: float) -> dict[str, np.ndarray]:
     return {name: np.array(pos) * scale for name, _, _, pos in SKELETON}
 
 
-def write_vrm(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[bytes, dict]:
+def write_vrm(
+    char: Character, hair_parts, body, cap, texture: bytes, meta: dict
+) -> tuple[bytes, dict]:
     """Assemble the VRM; returns the bytes and facts the truth needs."""
     w = GlbWriter()
     scale = char.height / BODY_HEIGHT
@@ -91,7 +95,7 @@ def write_vrm(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[b
 
     image_view = w.add_view(texture)
     doc: dict = {
-        "asset": {"version": "2.0", "generator": "animehair synthesize"},
+        "asset": {"version": "2.0", "generator": GENERATOR},
         "images": [{"bufferView": image_view, "mimeType": "image/png", "name": "hair_tex"}],
         "samplers": [{}],
         "textures": [{"source": 0, "sampler": 0}],
@@ -179,6 +183,7 @@ def write_vrm(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[b
         doc["extensions"] = {
             "VRM": {
                 "specVersion": "0.0",
+                "meta": meta,
                 "humanoid": {
                     "humanBones": [
                         {"bone": bone, "node": index[name], "useDefaultValues": True}
@@ -193,6 +198,7 @@ def write_vrm(char: Character, hair_parts, body, cap, texture: bytes) -> tuple[b
         doc["extensions"] = {
             "VRMC_vrm": {
                 "specVersion": "1.0",
+                "meta": meta,
                 "humanoid": {
                     "humanBones": {
                         bone: {"node": index[name]} for name, _, bone, _ in SKELETON if bone

@@ -1,0 +1,20 @@
+"""Report: the HTML page of the shards (:mod:`pipeline.html_report`), for people to browse."""
+
+from __future__ import annotations
+
+import logging
+
+from pipeline.html_report import write_report_page
+from pipeline.params import load_params
+
+STAGE = "report"
+
+
+def main() -> None:
+    logging.basicConfig(level=logging.INFO)
+    params = load_params()
+    write_report_page(params.shards.out, params.report.out, params.execution)
+
+
+if __name__ == "__main__":
+    main()
