@@ -1,10 +1,18 @@
-"""The whole data path at scale: hairstyles/s, peak RSS per worker, bytes per hairstyle.
+"""The whole data path at scale: hairstyles/s on 1 and 2 workers, peak RSS, bytes.
 
-    python -m benchmarks.build [--n 1000] [--workers 2]
+    python -m benchmarks.build [--n 1000] [--real 400] [--workers 2] [--no-pointclouds]
 
-Generates the corpus first (not timed), then runs extract -> shards (+ point clouds)
-on a Dask LocalCluster of single-threaded worker processes, and the same build in one
-process on the first tenth of the corpus as the in-run baseline.
+Two corpora, each built end to end (extract -> shards, point clouds included) on a Dask
+LocalCluster of single-threaded worker processes (the stages' own cluster), first with
+one worker, then with ``--workers``:
+
+- ``--n`` generated characters (not timed: cached under .bench/);
+- ``--real`` distinct copies of the real hair-only files of ../shared/real-vroid, each
+  warped by a different small offset so that none is a duplicate, with the recall gate
+  off so that every valid card goes through the whole chain (as benchmarks.geometry).
+
+The official preprocessing's 0.85 s per hairstyle (issue 12, measured on this machine
+kind) is the anchor the rates are set against.
 """
 
 from __future__ import annotations
@@ -13,85 +21,86 @@ import dataclasses
 import resource
 import shutil
 import time
+from pathlib import Path
 
-from benchmarks.common import CACHE, corpus, in_process, parser
+from benchmarks.common import CACHE, REAL_VROID, corpus, parser, real_copies
 from pipeline.build import build
 from pipeline.executor import dask_client
-from pipeline.params import default_params
+from pipeline.params import Params, default_params
+
+#: seconds per hairstyle of the official CHARM preprocessing on the real files
+OFFICIAL_S = 0.85
 
 
 def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _sizes(out) -> dict[str, int]:
+def _sizes(out: Path) -> dict[str, int]:
     parts = {"shards": out / "shards", "pointclouds": out / "pointclouds"}
     sizes = {k: sum(f.stat().st_size for f in v.glob("*.parquet")) for k, v in parts.items()}
     sizes["report"] = (out / "report.parquet").stat().st_size
     return sizes
 
 
-def main() -> None:
-    ap = parser(__doc__)
-    ap.add_argument("--n", type=int, default=1000)
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--no-pointclouds", action="store_true")
-    args = ap.parse_args()
-    # generated in a child process: this process (and its workers) start small
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
-        root = pool.submit(corpus, args.n).result()
-    params = default_params()
-    out = CACHE / f"build-n{args.n}"
+def timed_build(root: Path, params: Params, workers: int, pointclouds: bool, tag: str):
+    """(seconds, metrics, peak RSS per worker) of one build on a fresh cluster."""
+    out = CACHE / f"build-{tag}-w{workers}"
     shutil.rmtree(out, ignore_errors=True)
-    # the same LocalCluster the stages start (pipeline.executor), kept for the whole build
-    with dask_client(dataclasses.replace(params.execution, workers=args.workers)) as client:
+    with dask_client(dataclasses.replace(params.execution, workers=workers)) as client:
         p = dataclasses.replace(
             params,
             execution=dataclasses.replace(params.execution, scheduler=client.scheduler.address),
         )
         t0 = time.perf_counter()
-        metrics = build(root, out, p, pointclouds=not args.no_pointclouds)
+        metrics = build(root, out, p, pointclouds=pointclouds)
         wall = time.perf_counter() - t0
         rss = client.run(_peak_rss_mib)
-    n_in, n_ok = metrics["inputs"], metrics["accepted"]
-    print(f"corpus: {n_in} characters, {n_ok} accepted ({metrics['reasons']})")
-    print(
-        f"dask, {args.workers} workers: {wall:.1f} s  -> {n_in / wall:.1f} hairstyles/s "
-        f"(target 40), {n_ok / wall:.1f} accepted/s"
-    )
-    print(
-        "peak RSS per worker: "
-        + ", ".join(f"{v:.0f} MiB" for v in rss.values())
-        + " (target < 1024)"
-    )
-    for k, v in _sizes(out).items():
-        print(
-            f"  {k:<12}{v / max(n_ok, 1) / 1024:9.1f} KiB per accepted hairstyle ({v / 2**20:.1f} MiB)"
-        )
-    # baseline: one process on a tenth of the corpus
-    from pipeline.io import input_files
+    return wall, metrics, rss, out
 
-    files = input_files(root)[: max(len(input_files(root)) // 10, 1)]
-    sub = CACHE / "build-subset"
-    shutil.rmtree(sub, ignore_errors=True)
-    sub.mkdir(parents=True)
-    for f in files:
-        (sub / f).symlink_to(root / f)
-    t0 = time.perf_counter()
-    build(sub, CACHE / "build-baseline", in_process(params), pointclouds=not args.no_pointclouds)
-    one = (time.perf_counter() - t0) / len(files)
+
+def bench(name: str, root: Path, params: Params, args) -> None:
+    rates = {}
+    for w in sorted({1, args.workers}):
+        wall, metrics, rss, out = timed_build(root, params, w, not args.no_pointclouds, name)
+        n_in, n_ok = metrics["inputs"], metrics["accepted"]
+        rates[w] = n_in / wall
+        print(
+            f"{name}, {w} worker(s): {n_in} files in {wall:.1f} s -> {rates[w]:.1f} "
+            f"hairstyles/s ({n_ok} accepted, {n_ok / wall:.1f}/s); peak RSS per worker "
+            + ", ".join(f"{v:.0f} MiB" for v in rss.values())
+        )
     print(
-        f"baseline, one process: {1 / one:.1f} hairstyles/s ({len(files)} files); "
-        f"speed-up with {args.workers} workers: {one * n_in / wall:.2f}x"
+        f"{name}: {args.workers} workers / 1 worker = {rates[args.workers] / rates[1]:.2f}x; "
+        f"{1000 / rates[args.workers]:.1f} ms per hairstyle on {args.workers} cores "
+        f"({OFFICIAL_S * rates[args.workers]:.0f}x the official preprocessing's "
+        f"{OFFICIAL_S} s, one core)"
     )
-    per_h = wall / n_in
-    print(
-        f"at this rate 37K hairstyles take {37_000 * per_h / 60:.0f} min here; on a 32-core "
-        f"Dask cluster about {37_000 * per_h * args.workers / 32 / 60:.0f} min (linear scaling)"
-    )
+    print(f"  reasons: {metrics['reasons']}")
+    for k, v in _sizes(out).items():
+        print(f"  {k:<12}{v / max(n_ok, 1) / 1024:9.1f} KiB per accepted hairstyle")
+
+
+def main() -> None:
+    ap = parser(__doc__)
+    ap.add_argument("--n", type=int, default=1000, help="generated characters (0: none)")
+    ap.add_argument("--real", type=int, default=400, help="distinct real copies (0: none)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-pointclouds", action="store_true")
+    args = ap.parse_args()
+    # inputs are made in a child process: this process (and its workers) start small
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+        generated = pool.submit(corpus, args.n).result() if args.n else None
+        real = pool.submit(real_copies, args.real).result() if args.real else None
+    params = default_params()
+    if real is not None and REAL_VROID.exists():
+        every_card = params.replace(gates={"min_recall": 0.0})
+        bench(f"real copies (n={args.real})", real, every_card, args)
+    if generated is not None:
+        bench(f"generated (n={args.n})", generated, params, args)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import shutil
+import struct
 import time
 from pathlib import Path
+
+import numpy as np
 
 from pipeline.params import Params, default_params
 from stages.synthesize import synthesize
@@ -41,6 +46,74 @@ def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
         p = dataclasses.replace(p, **zero)
     execution = default_params().execution  # a LocalCluster of one worker per core
     synthesize(out, p, execution=execution)
+    (out / "DONE").write_text("ok\n")
+    return out
+
+
+def _glb_chunks(data: bytes) -> tuple[dict, bytearray]:
+    """The JSON and the binary chunk of a GLB (a well-formed one: benchmark inputs)."""
+    (json_len,) = struct.unpack_from("<I", data, 12)
+    doc = json.loads(data[20 : 20 + json_len])
+    (bin_len,) = struct.unpack_from("<I", data, 20 + json_len)
+    return doc, bytearray(data[28 + json_len : 28 + json_len + bin_len])
+
+
+def _glb_bytes(doc: dict, binary: bytes) -> bytes:
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * (-len(js) % 4)
+    binary = bytes(binary) + b"\0" * (-len(binary) % 4)
+    total = 12 + 8 + len(js) + 8 + len(binary)
+    return b"".join(
+        [
+            struct.pack("<4sII", b"glTF", 2, total),
+            struct.pack("<I4s", len(js), b"JSON"),
+            js,
+            struct.pack("<I4s", len(binary), b"BIN\0"),
+            binary,
+        ]
+    )
+
+
+def warped_copy(data: bytes, k: int, amplitude: float = 2e-3) -> bytes:
+    """A copy of a GLB / VRM whose every mesh position moves by a different small offset:
+    a smooth warp ``amplitude * sin(7 p + phase_k)`` (in the mesh's units, metres for
+    VRoid), so vertices that coincide (UV seams) still coincide, cards stay cards, and no
+    two copies are duplicates, not even under the shards stage's quantized hash."""
+    doc, binary = _glb_chunks(data)
+    phase = np.random.default_rng(k).uniform(0, 2 * np.pi, 3)
+    accessors = {
+        prim["attributes"]["POSITION"]
+        for mesh in doc.get("meshes", [])
+        for prim in mesh["primitives"]
+        if "POSITION" in prim.get("attributes", {})
+    }
+    for a in sorted(accessors):
+        acc = doc["accessors"][a]
+        view = doc["bufferViews"][acc["bufferView"]]
+        offset = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        stride = view.get("byteStride") or 12
+        pos = np.ndarray(
+            (acc["count"], 3), dtype="<f4", buffer=binary, offset=offset, strides=(stride, 4)
+        )
+        pos += (amplitude * np.sin(7.0 * pos + phase)).astype(np.float32)
+        acc["min"], acc["max"] = pos.min(0).tolist(), pos.max(0).tolist()
+    return _glb_bytes(doc, binary)
+
+
+def real_copies(n: int) -> Path:
+    """``n`` distinct warped copies of the real hair-only files, cached under .bench/."""
+    files = sorted(REAL_VROID.glob("*.vrm"))
+    if not files:
+        raise SystemExit(f"no real files in {REAL_VROID}")
+    out = CACHE / f"real-copies-{n}"
+    if (out / "DONE").exists():
+        return out
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    sources = [f.read_bytes() for f in files]
+    for k in range(n):
+        i = k % len(files)
+        (out / f"{files[i].stem}-{k:05d}.vrm").write_bytes(warped_copy(sources[i], k))
     (out / "DONE").write_text("ok\n")
     return out
 

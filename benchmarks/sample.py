@@ -22,18 +22,19 @@ from model.network import HairTransformer
 from model.sample import SampleConfig, generate, quantize_int8
 
 
-def rate(model, cfg: SampleConfig, n_points: int) -> tuple[float, int, float]:
-    """Tokens/s after the prefill, tokens made, and the prefill's seconds (condition + SOS)."""
-    cloud = torch.randn(1, n_points, 6)
+def rate(model, cfg: SampleConfig, n_points: int, batch: int = 1) -> tuple[float, int, float]:
+    """Tokens/s of one sequence after the prefill (of all ``batch`` sequences together,
+    per sequence), tokens made, and the prefill's seconds (condition + SOS)."""
+    cloud = torch.randn(batch, n_points, 6)
     cloud[..., :3] *= 0.2
     with torch.inference_mode():
         t0 = time.perf_counter()
         model.start(cloud, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
         prefill = time.perf_counter() - t0
     t0 = time.perf_counter()
-    g = generate(model, cloud, cfg)[0]
+    g = generate(model, cloud, cfg)
     sec = time.perf_counter() - t0 - prefill
-    return g.n_tokens / sec, g.n_tokens, prefill
+    return sum(x.n_tokens for x in g) / sec, g[0].n_tokens, prefill
 
 
 def main() -> None:
@@ -60,6 +61,11 @@ def main() -> None:
             f"cache {cached / uncached:.1f}x"
         )
         if name == "paper":
+            b8, _, _ = rate(model, base, cfg.condition.n_points, batch=8)
+            print(
+                f"       batch of 8, cached: {b8:6.1f} tokens/s in all "
+                f"({1000 / b8:.2f} ms per control point)"
+            )
             q = quantize_int8(model)
             rate(q, dataclasses.replace(base, max_tokens=5), cfg.condition.n_points)
             q_rate, qn, _ = rate(q, base, cfg.condition.n_points)
@@ -80,7 +86,7 @@ def evaluate_seconds(n_tokens: int) -> None:
 
     from benchmarks.common import CACHE, corpus, in_process
     from model import checkpoint
-    from model.evaluate import EvalConfig, evaluate
+    from model.evaluate import METHODS, EvalConfig, evaluate
     from pipeline.build import build, reference_surface
     from pipeline.params import default_params
 
@@ -105,7 +111,7 @@ def evaluate_seconds(n_tokens: int) -> None:
     print(
         f"evaluate (tiny, untrained, {n_tokens} tokens max): {total:.2f} s per hairstyle in all, "
         f"{m['seconds_per_hairstyle']:.2f} s of it generating {m['tokens']['mean']:.0f} tokens; "
-        f"metrics: {json.dumps({k: round(m[k]['mean'], 4) for k in ('chamfer', 'repr_chamfer') if k in m})}"
+        f"median Chamfer: {json.dumps({k: m[k]['chamfer'] and round(m[k]['chamfer']['median'], 4) for k in METHODS})}"
     )
 
 

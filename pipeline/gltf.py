@@ -273,6 +273,12 @@ def node_matrix(node: dict) -> np.ndarray:
             raise _unreadable("node matrix is not 16 numbers")
         return m.reshape(4, 4).T  # column-major
     t = np.asarray(node.get("translation", [0, 0, 0]), dtype=np.float64)
+    if "rotation" not in node and "scale" not in node:  # most nodes of a VRoid file
+        if t.shape != (3,):
+            raise _unreadable("node TRS has the wrong number of components")
+        m = np.eye(4)
+        m[:3, 3] = t
+        return m
     q = np.asarray(node.get("rotation", [0, 0, 0, 1]), dtype=np.float64)
     s = np.asarray(node.get("scale", [1, 1, 1]), dtype=np.float64)
     if t.shape != (3,) or q.shape != (4,) or s.shape != (3,):

@@ -76,19 +76,21 @@ def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     bits = np.ascontiguousarray(vertices, dtype=np.float64).view(np.uint64).reshape(n, 3)
     h = (bits * _MIX).sum(axis=1)  # wraps modulo 2^64: a hash of the 24 bytes
-    order = np.argsort(h, kind="stable")
+    # an unstable sort (several times faster than a stable one): which member of a run of
+    # equal vertices comes first in it does not matter, the run's least index is its head
+    order = np.argsort(h)
     hs, vs = h[order], bits[order]
     # a new group wherever the hash or the bits change (equal hashes of other bits: rare,
-    # and then simply two groups, which the near-pair step joins if they are close)
+    # and then simply two groups, which the near-pair step joins: they are 0 apart)
     new = np.r_[True, (hs[1:] != hs[:-1]) | (vs[1:] != vs[:-1]).any(axis=1)]
     run = np.cumsum(new) - 1  # group of each sorted vertex, in hash order
-    # the stable sort keeps each run's members in input order: its head is the first
-    heads = order[new]
-    rank = np.empty(len(heads), dtype=np.int64)
-    rank[np.argsort(heads, kind="stable")] = np.arange(len(heads))
+    heads = np.minimum.reduceat(order, np.flatnonzero(new))
+    is_head = np.zeros(n, dtype=bool)
+    is_head[heads] = True
+    rank = (np.cumsum(is_head) - 1)[heads]  # groups renumbered by first occurrence
     group = np.empty(n, dtype=np.int64)
     group[order] = rank[run]
-    return np.sort(heads), group
+    return np.flatnonzero(is_head), group
 
 
 def _sweep_pairs(points: np.ndarray, tolerance: float) -> np.ndarray | None:
@@ -99,7 +101,7 @@ def _sweep_pairs(points: np.ndarray, tolerance: float) -> np.ndarray | None:
     tolerance misses no pair.
     """
     proj = points @ SWEEP_AXIS
-    order = np.argsort(proj, kind="stable")
+    order = np.argsort(proj)  # ties in any order: the pairs found are the same set
     ps, vs = proj[order], points[order]
     found = []
     for k in range(1, len(points)):
@@ -132,8 +134,10 @@ def near_pairs(points: np.ndarray, tolerance: float, *, max_cell_vertices: int) 
     # cells are named by a 64-bit hash of their integer coordinates: any extent, any
     # tolerance; two cells sharing a hash only add candidates the distance test drops
     key = _cell_hash(cell)
-    order = np.argsort(key, kind="stable")
-    cells, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    order = np.argsort(key)
+    sorted_key = key[order]
+    start = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
+    cells, count = sorted_key[start], np.diff(np.r_[start, n])
     if count.max() > max_cell_vertices:
         raise DensePile(
             f"{int(count.max())} distinct vertices within {tolerance:g} of each other "
@@ -218,13 +222,14 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
     s = np.stack([lo, f.sum(axis=1) - lo - hi, hi], axis=1)
     n = int(hi.max()) + 1
     if n < 2_000_000:  # n**3 fits in int64: one key per vertex set, a 1-D sort
-        order = np.argsort((s[:, 0] * n + s[:, 1]) * n + s[:, 2], kind="stable")
-    else:
-        order = np.lexsort((s[:, 2], s[:, 1], s[:, 0]))
-    s = s[order]
-    same = (s[1:, 0] == s[:-1, 0]) & (s[1:, 1] == s[:-1, 1]) & (s[1:, 2] == s[:-1, 2])
-    repeat = np.r_[False, same]
-    keep = np.sort(order[~repeat])  # the first face of each vertex set, in input order
+        key = (s[:, 0] * n + s[:, 1]) * n + s[:, 2]
+    else:  # factorize the pairs first, so that the key still fits
+        key = rank_by_first(s[:, 0] * n + s[:, 1]) * n + s[:, 2]
+    order = np.argsort(key)
+    ks = key[order]
+    run_start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    keep = np.zeros(len(f), dtype=bool)  # the first face of each vertex set, in input order
+    keep[np.minimum.reduceat(order, run_start)] = True
     return f[keep]
 
 
@@ -250,8 +255,13 @@ def merge_vertices(
     """
     labels = cluster_vertices(vertices, tolerance, max_cell_vertices=max_cell_vertices)
     n_clusters = int(labels.max()) + 1 if len(labels) else 0
-    # labels are numbered by first occurrence, so the first vertex of each is in order
-    _, first = np.unique(labels, return_index=True)
+    # labels are numbered by first occurrence: a cluster's first vertex is where the
+    # running maximum of the labels rises
+    if len(labels):
+        top = np.maximum.accumulate(labels)
+        first = np.flatnonzero(np.r_[True, top[1:] > top[:-1]])
+    else:
+        first = np.zeros(0, dtype=np.int64)
     merged = vertices[first]
     f = clean_faces(merged, labels[faces], min_area=min_area)
     used = np.zeros(n_clusters, dtype=bool)

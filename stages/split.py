@@ -13,7 +13,7 @@ from scipy.sparse.csgraph import connected_components
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import rank_by_first
+from pipeline.arrays import factorize, rank_by_first, stable_order
 from pipeline.params import SplitParams
 from pipeline.records import Components, HairMesh, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -35,7 +35,7 @@ def face_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     hi = np.maximum(pairs[:, 0], pairs[:, 1])
     base = int(f.max()) + 1 if f.size else 1
     # one int64 key per undirected edge: 1-D unique is much faster than unique(axis=0)
-    keys, inverse = np.unique(lo * base + hi, return_inverse=True)
+    keys, inverse = factorize(lo * base + hi)
     edges = np.stack([keys // base, keys % base], axis=1)
     return edges, inverse.reshape(-1, 3)
 
@@ -54,8 +54,12 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     edges, face_edge = face_edges(faces)
     e = len(edges)
     # bipartite face-edge graph: nodes 0..m-1 are faces, m..m+e-1 edges
-    rows = np.repeat(np.arange(m), 3)
-    graph = sp.coo_matrix((np.ones(3 * m), (rows, m + face_edge.ravel())), shape=(m + e, m + e))
+    # straight into CSR (row f holds face f's three edges; edge rows are empty): no COO
+    # conversion sort; connected_components reads it as undirected
+    indptr = np.r_[np.arange(0, 3 * m + 1, 3), np.full(e, 3 * m)]
+    graph = sp.csr_matrix(
+        (np.ones(3 * m, dtype=np.int8), m + face_edge.ravel(), indptr), shape=(m + e, m + e)
+    )
     _, labels = connected_components(graph, directed=False)
     comp = rank_by_first(labels[:m])
     n_comp = int(comp.max()) + 1
@@ -69,12 +73,12 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
 
 def split_components(mesh: HairMesh, p: SplitParams | None = None) -> Components:
     comp, watertight = face_components(mesh.faces, len(mesh.vertices))
-    order = np.argsort(comp, kind="stable")
+    order = stable_order(comp)
     faces, comp = mesh.faces[order], comp[order]
     n = len(mesh.vertices)
     # one vertex copy per (component, vertex)
     keys = comp[:, None] * n + faces
-    uniq, inverse = np.unique(keys.ravel(), return_inverse=True)
+    uniq, inverse = factorize(keys)
     origin = uniq % n
     out = Components(
         ident=mesh.ident,

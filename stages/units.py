@@ -136,8 +136,13 @@ def analyze_cards(
     vcomp = np.zeros(n, dtype=np.int64)
     vcomp[faces.ravel()] = np.repeat(face_component, 3)
     degree = np.bincount(faces.ravel(), minlength=n)
-    both = np.concatenate([half, half[:, ::-1]])
-    adj = sp.csr_matrix((np.ones(len(both)), (both[:, 0], both[:, 1])), shape=(n, n))
+    # the symmetric adjacency straight into CSR (rows by one unstable sort; a COO
+    # conversion would sort and sum duplicates, which a breadth-first walk does not need)
+    src = np.concatenate([half[:, 0], half[:, 1]])
+    dst = np.concatenate([half[:, 1], half[:, 0]])
+    by_src = np.argsort(src)
+    indptr = np.r_[0, np.cumsum(np.bincount(src, minlength=n))]
+    adj = sp.csr_matrix((np.ones(len(src)), dst[by_src], indptr), shape=(n, n))
     edges = half
 
     # end regions: components of the subgraph of vertices whose degree is not 6

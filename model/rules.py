@@ -1,0 +1,179 @@
+"""The inference rules of CHARM's sampler (paper section 3.4.2 and supplementary A), as
+arrays over a batch of sequences: which kind each next token is (point, MOS, EOS), root
+verification, the spline stop, and the per-card bookkeeping. :mod:`model.sample` drives
+them one token per step; ``tests/model/test_oracle.py`` feeds the true sequences through
+them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+import torch
+from scipy.interpolate import CubicSpline
+from scipy.spatial import cKDTree
+
+from model.tokenizer import ATTRIBUTES, EOS, MOS, POINT, TokenizerConfig, undiscretize
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    temperature: float = 1.0
+    top_k: int = 0
+    seed: int = 0
+    use_cache: bool = True
+    max_tokens: int = 8192
+    mos: bool = True
+    spline_stop: bool = True
+    spline_threshold: float = 0.03
+    spline_from_point: int = 6
+    #: points of the card fitted by the extrapolating spline
+    spline_window: int = 8
+    eos_after_cards: int = 10
+    root_check: bool = True
+    root_threshold: float = 0.03
+    root_candidates: int = 10
+    length_norm: bool = True
+    resample_over: int = 90
+    resample_to: int = 90
+    hard_stop: int = 100
+
+
+EVENTS = ("mos", "spline_stop", "root_fixed", "hard_stop", "eos_ignored")
+
+
+@cache
+def extrapolation_weights(m: int) -> np.ndarray:
+    """Weights w with ``w @ last_m_points`` = the natural cubic spline through them
+    (parameter = index) evaluated one step past the end. The spline is linear in the data,
+    so its extrapolation is this fixed vector for each m."""
+    t = np.arange(m, dtype=np.float64)
+    if m == 1:
+        return np.ones(1)
+    return CubicSpline(t, np.eye(m), bc_type="natural")(float(m))
+
+
+@cache
+def _extrapolation_table(window: int) -> np.ndarray:
+    """(window + 1, window): row m holds the weights of the last m points, right-aligned."""
+    table = np.zeros((window + 1, window))
+    for m in range(1, window + 1):
+        table[m, window - m :] = extrapolation_weights(m)
+    return table
+
+
+@cache
+def level_values(tok: TokenizerConfig) -> tuple[np.ndarray, ...]:
+    """Value of every level of each attribute (the decoding lookup tables)."""
+    return tuple(
+        undiscretize(np.arange(tok.attribute(a).n_levels), **dataclasses.asdict(tok.attribute(a)))
+        for a in ATTRIBUTES
+    )
+
+
+def _top_combinations(logp: list[np.ndarray], k: int) -> np.ndarray:
+    """The k most probable (x, y, z) level combinations of one row: (k, 3)."""
+    idx = [np.argsort(lp, kind="stable")[::-1][:k] for lp in logp]
+    vx, vy, vz = (lp[i] for lp, i in zip(logp, idx, strict=True))
+    score = vx[:, None, None] + vy[None, :, None] + vz[None, None, :]
+    best = np.argsort(score.ravel(), kind="stable")[::-1][:k]
+    ix, iy, iz = np.unravel_index(best, score.shape)
+    return np.stack([idx[0][ix], idx[1][iy], idx[2][iz]], axis=1)
+
+
+class Rules:
+    """Per-sequence state of the inference rules, as arrays over the batch."""
+
+    def __init__(self, b: int, cfg: SampleConfig, tok: TokenizerConfig, trees: list[cKDTree]):
+        self.cfg, self.trees = cfg, trees
+        self.values = level_values(tok)
+        self.window = cfg.spline_window
+        self.table = _extrapolation_table(self.window)
+        self.cur_len = np.zeros(b, dtype=np.int64)  # points of the card being made
+        # decoded positions of its last ``window`` points, point k at slot k % window
+        self.cur_xyz = np.zeros((b, self.window, 3))
+        self.n_done = np.zeros(b, dtype=np.int64)  # finished cards
+        self.done = np.zeros(b, dtype=bool)
+        self.events = np.zeros((b, len(EVENTS)), dtype=np.int64)
+        self.cards: list[list[list[np.ndarray]]] = [[] for _ in range(b)]
+        self.current: list[list[np.ndarray]] = [[] for _ in range(b)]
+
+    def xyz(self, levels: np.ndarray) -> np.ndarray:
+        """(n, 3) positions of (n, >=3) levels."""
+        return np.stack([self.values[a][levels[:, a]] for a in range(3)], axis=1)
+
+    def kinds(self, mos_p: np.ndarray, eos_p: np.ndarray) -> np.ndarray:
+        """The token kind of every sequence before its point is known."""
+        cfg = self.cfg
+        kind = np.full(len(mos_p), POINT, dtype=np.int64)
+        open_card = self.cur_len > 0
+        n_cards = self.n_done + open_card
+        wants_eos = (eos_p > 0.5) & open_card
+        eos = wants_eos & (n_cards > cfg.eos_after_cards)
+        self.events[:, EVENTS.index("eos_ignored")] += wants_eos & ~eos & ~self.done
+        kind[eos] = EOS
+        mos = ~eos & open_card & (mos_p > 0.5) if cfg.mos else np.zeros_like(eos)
+        kind[mos] = MOS
+        self.events[:, EVENTS.index("mos")] += mos & ~self.done
+        hard = ~eos & ~mos & (self.cur_len >= cfg.hard_stop) if cfg.length_norm else mos & False
+        kind[hard] = MOS
+        self.events[:, EVENTS.index("hard_stop")] += hard & ~self.done
+        kind[self.done] = EOS
+        return kind
+
+    def verify_roots(self, xyz: np.ndarray, logits: list[torch.Tensor], kind) -> np.ndarray:
+        """Root verification of the sequences whose next point starts a card; ``logits``
+        are the (B, levels) position logits of x, y, z."""
+        cfg = self.cfg
+        starts = np.nonzero((kind == POINT) & (self.cur_len == 0))[0]
+        if not cfg.root_check or len(starts) == 0:
+            return xyz
+        pos = self.xyz(xyz[starts])
+        for j, i in enumerate(starts):
+            if self.trees[i].query(pos[j])[0] <= cfg.root_threshold:
+                continue
+            logp = [torch.log_softmax(lg[i], dim=-1).cpu().numpy() for lg in logits]
+            cands = _top_combinations(logp, cfg.root_candidates)
+            dist = self.trees[i].query(self.xyz(cands))[0]
+            ok = np.nonzero(dist <= cfg.root_threshold)[0]
+            xyz[i] = cands[ok[0]] if len(ok) else cands[int(dist.argmin())]
+            self.events[i, EVENTS.index("root_fixed")] += 1
+        return xyz
+
+    def spline_stops(self, levels: np.ndarray, kind: np.ndarray) -> np.ndarray:
+        """Points that stray from the spline extrapolation of their card become MOS."""
+        cfg = self.cfg
+        if not cfg.spline_stop:
+            return kind
+        check = (kind == POINT) & (self.cur_len + 1 >= cfg.spline_from_point)
+        if not check.any():
+            return kind
+        rows = np.nonzero(check)[0]
+        n = self.cur_len[rows]
+        idx = (n[:, None] - self.window + np.arange(self.window)) % self.window
+        hist = self.cur_xyz[rows[:, None], idx]  # (r, W, 3): oldest first, as the weights
+        pred = np.einsum("rw,rwd->rd", self.table[np.minimum(n, self.window)], hist)
+        here = self.xyz(levels[rows])
+        stray = np.linalg.norm(here - pred, axis=1) > cfg.spline_threshold
+        kind[rows[stray]] = MOS
+        self.events[rows[stray], EVENTS.index("spline_stop")] += 1
+        return kind
+
+    def record(self, kind: np.ndarray, levels: np.ndarray) -> None:
+        """Append points, close cards at MOS / EOS, finish sequences at EOS."""
+        for i in np.nonzero(~self.done)[0]:
+            if kind[i] == POINT:
+                self.current[i].append(levels[i])
+                self.cur_xyz[i, self.cur_len[i] % self.window] = self.xyz(levels[i : i + 1])[0]
+                self.cur_len[i] += 1
+                continue
+            if self.current[i]:
+                self.cards[i].append(self.current[i])
+                self.current[i] = []
+                self.cur_len[i] = 0
+                self.n_done[i] += 1
+            if kind[i] == EOS:
+                self.done[i] = True

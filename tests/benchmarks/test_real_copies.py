@@ -1,0 +1,28 @@
+"""The build benchmark's distinct real copies: the same cards as the original, no duplicate."""
+
+from __future__ import annotations
+
+import schemas
+from benchmarks.common import warped_copy
+from pipeline.build import build
+from pipeline.layout import report_path
+from tests.conftest import in_process, small_params
+
+
+def test_warped_copies_keep_every_card_and_are_no_duplicates(real_vroid, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    data = (real_vroid / "hair_Vita.vrm").read_bytes()
+    (src / "orig.vrm").write_bytes(data)
+    for k in (1, 2):
+        copy = warped_copy(data, k)
+        assert copy != data
+        (src / f"copy{k}.vrm").write_bytes(copy)
+    params = in_process(small_params()).replace(gates={"min_recall": 0.0})
+    build(src, tmp_path / "out", params, pointclouds=False)
+    report = schemas.read_table(report_path(tmp_path / "out"), schemas.REPORT_SCHEMA)
+    rows = {r["source"]: r for r in report.to_pylist()}
+    assert len(rows) == 3
+    assert {r["status"] for r in rows.values()} == {"accepted"}  # none is a duplicate
+    cards = {r["n_cards_valid"] for r in rows.values()}
+    assert cards == {65}, cards
