@@ -50,16 +50,17 @@ def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
     return out
 
 
-def _glb_chunks(data: bytes) -> tuple[dict, bytearray]:
+def split_glb(data: bytes) -> tuple[dict, bytes]:
     """The JSON and the binary chunk of a GLB (a well-formed one: benchmark inputs)."""
     (json_len,) = struct.unpack_from("<I", data, 12)
-    doc = json.loads(data[20 : 20 + json_len])
+    doc = json.loads(data[20 : 20 + json_len].decode("utf-8").rstrip(" \x00"))
     (bin_len,) = struct.unpack_from("<I", data, 20 + json_len)
-    return doc, bytearray(data[28 + json_len : 28 + json_len + bin_len])
+    return doc, data[28 + json_len : 28 + json_len + bin_len]
 
 
-def _glb_bytes(doc: dict, binary: bytes) -> bytes:
-    js = json.dumps(doc, separators=(",", ":")).encode()
+def join_glb(doc: dict, binary: bytes, *, raw_json: bytes | None = None) -> bytes:
+    """A GLB of a glTF JSON (or its ``raw_json`` bytes as they are) and a binary chunk."""
+    js = raw_json if raw_json is not None else json.dumps(doc, separators=(",", ":")).encode()
     js += b" " * (-len(js) % 4)
     binary = bytes(binary) + b"\0" * (-len(binary) % 4)
     total = 12 + 8 + len(js) + 8 + len(binary)
@@ -79,7 +80,8 @@ def warped_copy(data: bytes, k: int, amplitude: float = 2e-3) -> bytes:
     a smooth warp ``amplitude * sin(7 p + phase_k)`` (in the mesh's units, metres for
     VRoid), so vertices that coincide (UV seams) still coincide, cards stay cards, and no
     two copies are duplicates, not even under the shards stage's quantized hash."""
-    doc, binary = _glb_chunks(data)
+    doc, chunk = split_glb(data)
+    binary = bytearray(chunk)
     phase = np.random.default_rng(k).uniform(0, 2 * np.pi, 3)
     accessors = {
         prim["attributes"]["POSITION"]
@@ -97,7 +99,7 @@ def warped_copy(data: bytes, k: int, amplitude: float = 2e-3) -> bytes:
         )
         pos += (amplitude * np.sin(7.0 * pos + phase)).astype(np.float32)
         acc["min"], acc["max"] = pos.min(0).tolist(), pos.max(0).tolist()
-    return _glb_bytes(doc, binary)
+    return join_glb(doc, binary)
 
 
 def real_copies(n: int) -> Path:

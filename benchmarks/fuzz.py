@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import schemas
-from benchmarks.common import CACHE, REAL_VROID, corpus, parser
+from benchmarks.common import CACHE, REAL_VROID, corpus, join_glb, parser, split_glb
 
 MUTATIONS = (
     "truncate",
@@ -50,27 +50,6 @@ MUTATIONS = (
     "cyclic_nodes",
     "json_bomb",
 )
-
-
-def _split_glb(data: bytes) -> tuple[dict, bytes]:
-    (jlen,) = struct.unpack_from("<I", data, 12)
-    doc = json.loads(data[20 : 20 + jlen].decode("utf-8").rstrip(" \x00"))
-    bin_start = 20 + jlen + 8
-    return doc, data[bin_start:]
-
-
-def _join_glb(doc: dict, binary: bytes, *, raw_json: bytes | None = None) -> bytes:
-    js = raw_json if raw_json is not None else json.dumps(doc, separators=(",", ":")).encode()
-    js += b" " * (-len(js) % 4)
-    binary += b"\x00" * (-len(binary) % 4)
-    total = 12 + 8 + len(js) + 8 + len(binary)
-    return (
-        struct.pack("<4sII", b"glTF", 2, total)
-        + struct.pack("<II", len(js), 0x4E4F534A)
-        + js
-        + struct.pack("<II", len(binary), 0x004E4942)
-        + binary
-    )
 
 
 def _position_accessors(doc: dict) -> list[int]:
@@ -92,7 +71,7 @@ def mutate(data: bytes, kind: str, rng: np.random.Generator) -> bytes:
     """One mutant of a GLB file."""
     if kind == "truncate":
         return data[: int(rng.integers(0, len(data)))]
-    doc, binary = _split_glb(data)
+    doc, binary = split_glb(data)
     if kind in ("flip_json", "flip_bin"):
         out = bytearray(data)
         (jlen,) = struct.unpack_from("<I", data, 12)
@@ -142,8 +121,8 @@ def mutate(data: bytes, kind: str, rng: np.random.Generator) -> bytes:
         depth = int(rng.choice([10_000, 200_000]))
         raw = json.dumps(doc, separators=(",", ":")).encode()
         bomb = b'"extras":' + b"[" * depth + b"]" * depth + b","
-        return _join_glb(doc, binary, raw_json=raw[:1] + bomb + raw[1:])
-    return _join_glb(doc, binary)
+        return join_glb(doc, binary, raw_json=raw[:1] + bomb + raw[1:])
+    return join_glb(doc, binary)
 
 
 def _sources(only: str | None) -> list[Path]:
