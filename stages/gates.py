@@ -1,4 +1,5 @@
-"""Gates: vertex recall, then outlier widths/thicknesses, then the point budget."""
+"""Gates: at least one valid card and the vertex recall, then outlier widths/thicknesses,
+then the point budget."""
 
 from __future__ import annotations
 
@@ -25,6 +26,9 @@ def gate_cards(cards: Cards, p: GatesParams) -> Cards | Rejected:
     n_points = int(len(cards.points))
     cards = with_stats(cards, max_width=big, max_thickness=small, n_points=n_points)
     recall = cards.stats["recall"]
+    if len(cards.card_length) == 0:  # whatever min_recall says: nothing to keep
+        msg = f"no valid card (vertex recall {recall:.4f})"
+        return Rejected(cards.ident, Reason.LOW_RECALL, STAGE, msg, cards.stats)
     if recall < p.min_recall:
         msg = f"vertex recall {recall:.4f} < {p.min_recall}"
         return Rejected(cards.ident, Reason.LOW_RECALL, STAGE, msg, cards.stats)
