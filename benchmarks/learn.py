@@ -1,6 +1,6 @@
 """Does the model learn the distribution? Train on a generated corpus, judge on test hairstyles.
 
-    python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset small]
+    python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset tiny]
 
 Synthesizes ``--n`` characters (not timed, cached under .bench/), builds them on the
 stages' Dask cluster, trains the preset for ``--minutes`` of wall clock on this machine,
@@ -99,7 +99,9 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--tests", type=int, default=20)
-    ap.add_argument("--preset", default="small")
+    # tiny, not small: in 30 minutes of these 2 cores tiny makes 2.7x the steps and scored
+    # better on every figure (README, "Does the model learn?")
+    ap.add_argument("--preset", default="tiny")
     ap.add_argument("--docs", default=str(REPO / "docs"), help="folder for the pictures")
     ap.add_argument("--override", default="{}", help="JSON of config keys to override")
     args = ap.parse_args()
