@@ -172,12 +172,14 @@ stages:
   shards:
     cmd: python -m stages.shards
     deps:
+    - pipeline/arrays.py
     - pipeline/dataset_card.py
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
     - pipeline/provenance.py
     - pipeline/records.py
+    - pipeline/render.py
     - pipeline/statistics.py
     - schemas/__init__.py
     - stages/shards.py
@@ -235,9 +237,11 @@ stages:
   stats:
     cmd: python -m stages.stats
     deps:
+    - pipeline/arrays.py
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
+    - pipeline/render.py
     - pipeline/statistics.py
     - schemas/__init__.py
     - stages/stats.py

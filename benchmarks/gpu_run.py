@@ -56,13 +56,7 @@ def step_flops(cfg, data: Path, device: torch.device) -> tuple[float, int]:
     from pipeline.layout import POINTCLOUDS_DIR
 
     model = HairTransformer(cfg.model).to(device)
-    ds = ShardDataset(
-        data,
-        data / POINTCLOUDS_DIR,
-        split="train",
-        tokenizer=cfg.model.tokenizer,
-        n_points=cfg.model.condition.n_points,
-    )
+    ds = ShardDataset.of_model(data, data / POINTCLOUDS_DIR, cfg.model, "train")
     it = bucketed(iter(ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=0)
     flops, tokens = 0.0, 0
     for _ in range(cfg.grad_accum):

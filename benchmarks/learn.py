@@ -59,14 +59,9 @@ def unigram_ce(root: Path, tok) -> float:
 def val_ce(ckpt: Path, root: Path) -> float:
     """The model's one-hot cross-entropy over every validation hairstyle."""
     model, cfg, _ = checkpoint.load(ckpt)
-    ds = ShardDataset(
-        root,
-        root / POINTCLOUDS_DIR,
-        split="val",
-        tokenizer=cfg.model.tokenizer,
-        n_points=cfg.model.condition.n_points,
-        seed=cfg.seed + 1,
-        shuffle=False,
+    # the validation set the training run scores (model.train), here in full
+    ds = ShardDataset.of_model(
+        root, root / POINTCLOUDS_DIR, cfg.model, "val", seed=cfg.seed + 1, shuffle=False
     )
     batches = list(bucketed(iter(ds), batch_size=cfg.batch_size, bucket_size=10**6, seed=0))
     return evaluate_loss(model, batches, cfg, torch.device("cpu"))["ce"]

@@ -18,6 +18,7 @@ import torch
 from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
+from model.config import ModelConfig
 from model.network import Batch
 from model.tokenizer import PAD, TokenizerConfig, TokenSequence, build_sequence, encode_points
 from pipeline import records as rec
@@ -120,6 +121,18 @@ class ShardDataset(IterableDataset):
                 if by_row and (seen - 1) % n != slot:
                     continue
                 yield self.sample(h, p.reshape(-1, 3), nrm_.reshape(-1, 3))
+
+    @classmethod
+    def of_model(cls, shard_dir, cloud_dir, model: ModelConfig, split: str | None, **kw):
+        """The dataset a model of this config reads: its tokenizer and cloud size."""
+        return cls(
+            shard_dir,
+            cloud_dir,
+            split=split,
+            tokenizer=model.tokenizer,
+            n_points=model.condition.n_points,
+            **kw,
+        )
 
     def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray) -> Sample:
         levels = encode_points(h.points, h.width, h.thickness, self.tok)

@@ -167,19 +167,12 @@ def train(
             model, device_ids=[device] if device.type == "cuda" else None
         )
 
-    def dataset(split: str, seed: int, **kw) -> ShardDataset:
-        return ShardDataset(
-            shards,
-            pointclouds,
-            split=split,
-            tokenizer=cfg.model.tokenizer,
-            n_points=cfg.model.condition.n_points,
-            seed=seed,
-            **kw,
-        )
-
-    train_ds = dataset("train", cfg.seed, rank=rank, world=world)
-    val_ds = dataset("val", cfg.seed + 1, shuffle=False)
+    train_ds = ShardDataset.of_model(
+        shards, pointclouds, cfg.model, "train", seed=cfg.seed, rank=rank, world=world
+    )
+    val_ds = ShardDataset.of_model(
+        shards, pointclouds, cfg.model, "val", seed=cfg.seed + 1, shuffle=False
+    )
     val = []
     for b in bucketed(iter(val_ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=0):
         val.append(b)

@@ -19,6 +19,7 @@ import yaml
 import schemas
 from pipeline.io import atomic_path
 from pipeline.layout import split_pattern
+from pipeline.provenance import TERMS_HEADER, terms_summary
 from pipeline.statistics import collect, format_table, summarize
 
 CARD_FILE = "DATASET.md"
@@ -90,10 +91,6 @@ def _table(header: list[str], rows: list[list]) -> list[str]:
     return out
 
 
-def _tri(value) -> str:
-    return {True: "yes", False: "no", None: "unknown"}[value]
-
-
 def render_card(root: Path, report: list[dict], metrics: dict, params_hash: str) -> str:
     accepted = [r for r in report if r["status"] == schemas.Status.ACCEPTED]
     splits = Counter({k: v for k, v in metrics["shards"].items() if k in HF_SPLITS})
@@ -147,20 +144,7 @@ def render_card(root: Path, report: list[dict], metrics: dict, params_hash: str)
         "accepted hairstyles only); `unknown` where the file does not say.",
         "",
     ]
-    terms = Counter(
-        (
-            r["license"] or "unknown",
-            _tri(r["allow_redistribution"]),
-            _tri(r["allow_modification"]),
-            _tri(r["allow_commercial"]),
-            _tri(r["credit_required"]),
-        )
-        for r in accepted
-    )
-    lines += _table(
-        ["license", "redistribution", "modification", "commercial", "credit", "hairstyles"],
-        [[*k, n] for k, n in sorted(terms.items())],
-    )
+    lines += _table(TERMS_HEADER, terms_summary(accepted))
     credited = sorted((r for r in accepted if r["credit_required"]), key=lambda r: r["source"])
     lines += ["", "## Attribution", ""]
     if credited:

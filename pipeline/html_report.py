@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import html
 import json
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from pipeline.executor import map_tasks
 from pipeline.io import atomic_path, read_report, reset_dir
 from pipeline.layout import metrics_path, shard_files
 from pipeline.params import ExecutionParams
+from pipeline.provenance import TERMS_HEADER, terms_summary
 from pipeline.render import thumbnail
 from pipeline.statistics import collect, format_table, summarize, write_plots
 
@@ -72,10 +72,6 @@ def _rows_table(header: list[str], rows: list[list[str]]) -> str:
         "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows
     )
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
-def _tri(v) -> str:
-    return {True: "yes", False: "no", None: "unknown"}[v]
 
 
 STYLE = """
@@ -150,20 +146,7 @@ def render_page(report: list[dict], metrics: dict, stats: dict, gallery: list[di
         [[metrics["inputs"], metrics["accepted"], metrics["rejected"], shards["train"],
           shards["val"], shards["test"], shards["control_points"]]],
     )  # fmt: skip
-    terms = Counter(
-        (
-            r["license"] or "unknown",
-            _tri(r["allow_redistribution"]),
-            _tri(r["allow_modification"]),
-            _tri(r["allow_commercial"]),
-            _tri(r["credit_required"]),
-        )
-        for r in accepted
-    )
-    licenses = _rows_table(
-        ["license", "redistribution", "modification", "commercial", "credit", "hairstyles"],
-        [[*k, n] for k, n in sorted(terms.items())],
-    )
+    licenses = _rows_table(TERMS_HEADER, terms_summary(accepted))
     data = {
         "perPage": 60,
         "gallery": gallery,

@@ -18,6 +18,7 @@ no thumbnail or other image is ever read.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, fields
 
 import schemas
@@ -136,3 +137,27 @@ def license_refusal(prov: Provenance, require: list[str] | tuple[str, ...]) -> s
     if not missing:
         return None
     return f"license {prov.license or 'unknown'}: " + ", ".join(missing)
+
+
+#: the columns of :func:`terms_summary`
+TERMS_HEADER = ["license", "redistribution", "modification", "commercial", "credit", "hairstyles"]
+
+
+def _tri(value: bool | None) -> str:
+    return {True: "yes", False: "no", None: "unknown"}[value]
+
+
+def terms_summary(rows: list[dict]) -> list[list]:
+    """One row per combination of license and permissions among report ``rows``, with
+    how many hairstyles have it (``TERMS_HEADER``), sorted."""
+    terms = Counter(
+        (
+            r["license"] or "unknown",
+            _tri(r["allow_redistribution"]),
+            _tri(r["allow_modification"]),
+            _tri(r["allow_commercial"]),
+            _tri(r["credit_required"]),
+        )
+        for r in rows
+    )
+    return [[*k, n] for k, n in sorted(terms.items())]

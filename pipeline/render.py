@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.io import atomic_path
+
 #: view name -> (right axis, up axis, towards-viewer axis) as signed axis vectors
 VIEWS = {
     "front": (np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0])),
@@ -15,6 +17,19 @@ VIEWS = {
     "top": (np.array([1.0, 0, 0]), np.array([0, 0, -1.0]), np.array([0, 1.0, 0])),
 }
 LIGHT = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
+
+
+def save_figure(fig, out: Path, dpi: int) -> Path:
+    """Write a figure atomically (a temporary file, then a rename) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = atomic_path(out)
+    fig.savefig(tmp, dpi=dpi, format=out.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    tmp.replace(out)
+    return out
 
 
 def card_colors(n: int, seed: int = 0) -> np.ndarray:
@@ -89,13 +104,7 @@ def render_sheet(
                 colors=colors[0] if colors else None,
                 title=f"{label} - {view}",
             )
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out, dpi)
 
 
 #: colour of the head drawn for scale in previews
@@ -143,13 +152,7 @@ def render_grid(rows: Sequence[Sequence[tuple | None]], out: str | Path, *, dpi:
                 continue
             label, v, f, g, view = cell
             draw_mesh(ax, v, f, g, view=view, title=label)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out, dpi)
 
 
 #: thumbnail views: (label, horizontal axis, vertical axis, depth axis toward the viewer)

@@ -17,6 +17,7 @@ import numpy as np
 import schemas
 from pipeline.io import atomic_path
 from pipeline.layout import shard_files
+from pipeline.render import save_figure
 
 PERCENTILES = (1, 5, 25, 50, 75, 95, 99)
 LENGTH_CLASSES = (("short", 0.0, 0.25), ("medium", 0.25, 0.40), ("long", 0.40, np.inf))
@@ -167,13 +168,7 @@ def write_plots(values: dict, plot_dir: str | Path) -> list[Path]:
         tmp.replace(path)
         written.append(path)
     fig.suptitle(f"AnimeHair shard statistics ({len(values['cards'])} hairstyles)")
-    fig.tight_layout()
-    png = plot_dir / "histograms.png"
-    tmp = atomic_path(png).with_suffix(".png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    tmp.replace(png)
-    return [png, *written]
+    return [save_figure(fig, plot_dir / "histograms.png", 90), *written]
 
 
 def compute_stats(

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.conftest import REPO
+from tests.conftest import copy_project
 
 BIN = Path(sys.executable).parent
 
@@ -30,15 +30,7 @@ def _ran(output: str) -> list[str]:
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory):
-    dst = tmp_path_factory.mktemp("project")
-    files = subprocess.run(
-        ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
-    ).stdout.split()
-    for rel in files:
-        if rel.startswith(("metrics/", "plots/")) or rel == "dvc.lock":
-            continue
-        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(REPO / rel, dst / rel)
+    dst = copy_project(tmp_path_factory.mktemp("project"))
     params = yaml.safe_load((dst / "params.yaml").read_text())
     params["synthesize"]["n"] = 10
     params["execution"]["workers"] = -1

@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -25,7 +24,7 @@ import yaml
 from pipeline.build import build
 from pipeline.layout import cloud_files, shard_files, stage_parts
 from stages.synthesize import synthesize
-from tests.conftest import REPO, small_params
+from tests.conftest import REPO, copy_project, small_params
 
 BIN = Path(sys.executable).parent
 
@@ -129,15 +128,7 @@ def test_build_on_the_cluster_equals_the_in_process_build(cluster, inputs, tmp_p
 
 def test_dvc_repro_on_the_cluster_equals_the_in_process_build(cluster, tmp_path):
     address, _ = cluster
-    files = subprocess.run(
-        ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
-    ).stdout.split()
-    project = tmp_path / "project"
-    for rel in files:
-        if rel.startswith(("metrics/", "plots/")) or rel == "dvc.lock":
-            continue
-        (project / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(REPO / rel, project / rel)
+    project = copy_project(tmp_path / "project")
     raw = yaml.safe_load((project / "params.yaml").read_text())
     raw["synthesize"]["n"] = 12
     raw["extract"]["partition_size"] = 3
