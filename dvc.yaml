@@ -34,6 +34,7 @@ stages:
   extract:
     cmd: python -m stages.extract
     deps:
+    - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/gltf.py
     - pipeline/io.py
@@ -62,6 +63,7 @@ stages:
     cmd: python -m stages.merge
     deps:
     - pipeline/arrays.py
+    - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
     - pipeline/layout.py
@@ -82,6 +84,7 @@ stages:
     cmd: python -m stages.split
     deps:
     - pipeline/arrays.py
+    - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
     - pipeline/layout.py
@@ -97,6 +100,7 @@ stages:
   units:
     cmd: python -m stages.units
     deps:
+    - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
     - pipeline/layout.py
@@ -115,6 +119,7 @@ stages:
     cmd: python -m stages.gates
     deps:
     - pipeline/arrays.py
+    - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
     - pipeline/layout.py
@@ -136,6 +141,7 @@ stages:
     cmd: python -m stages.standardize
     deps:
     - pipeline/arrays.py
+    - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
     - pipeline/layout.py
@@ -153,6 +159,7 @@ stages:
     cmd: python -m stages.parameterize
     deps:
     - pipeline/arrays.py
+    - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/frames.py
     - pipeline/io.py

@@ -4,6 +4,7 @@ Stage folders (``params.yaml``: ``<stage>.out``)::
 
     STAGE/parts/part-00000.parquet     one part per input partition
     STAGE/report.parquet               every rejection so far
+    STAGE/.claims/                     while a run reads input files (pipeline/claims.py)
 
 A shards folder (the ``shards`` stage's out, or ``animehair build``'s OUT)::
 
@@ -27,6 +28,7 @@ METRICS_FILE = "metrics.json"
 SHARDS_DIR = "shards"
 POINTCLOUDS_DIR = "pointclouds"
 MODEL_FILE = "model.safetensors"
+CLAIMS_DIR = ".claims"
 
 
 def part_path(stage_dir: str | Path, index: int) -> Path:
@@ -43,6 +45,11 @@ def sub_part_path(part: str | Path, index: int) -> Path:
 def stage_parts(stage_dir: str | Path) -> list[Path]:
     """The part files of a stage artifact, in order (sub-parts in their part's place)."""
     return sorted((Path(stage_dir) / PARTS_DIR).glob("part-*.parquet"))
+
+
+def claims_dir(stage_dir: str | Path) -> Path:
+    """The exact-duplicate claims of a run that reads input files; gone when it ends."""
+    return Path(stage_dir) / CLAIMS_DIR
 
 
 def report_path(folder: str | Path) -> Path:

@@ -23,12 +23,14 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
+from pipeline.claims import Claims
 from pipeline.executor import Isolation, map_tasks
 from pipeline.io import input_files, read_report, reset_dir, write_report, write_table
-from pipeline.layout import part_path, stage_parts, sub_part_path
+from pipeline.layout import claims_dir, part_path, stage_parts, sub_part_path
 from pipeline.params import Params, load_params
 from pipeline.records import Identity, Rejected, placeholder_identity, rejected_row
 
@@ -61,6 +63,9 @@ class StageSpec:
     write: Callable[[Sequence], pa.Table]
     fn: Callable
     section: Callable[[Params], Any] | None = None
+    #: ``key(record)``: records of equal keys are one hairstyle, so in a run over input
+    #: files only the first by source goes on past this stage (pipeline/claims.py)
+    key: Callable[[Any], str] | None = None
 
     def params_of(self, params: Params):
         return self.section(params) if self.section else getattr(params, self.name)
@@ -72,6 +77,22 @@ def apply_chain(record, specs: Sequence[StageSpec], params: Params):
         if isinstance(record, Rejected):
             return record
         record = spec.fn(record, spec.params_of(params))
+    return record
+
+
+def _claimed_chain(src: SourceFile, task: FileTask, claims: Claims):
+    """One input file through the task's chain; None when an earlier file by source has
+    its key (its ``duplicate`` row comes from :meth:`Claims.resolve`)."""
+    record = src
+    for spec in task.specs:
+        if isinstance(record, Rejected):
+            return record
+        record = spec.fn(record, spec.params_of(task.params))
+        if spec.key is None or isinstance(record, Rejected):
+            continue
+        template = Rejected(record.ident, schemas.Reason.DUPLICATE, spec.name, "")
+        if not claims.claim(spec.key(record), template, task.out):
+            return None
     return record
 
 
@@ -92,14 +113,14 @@ class FileTask:
     out: str
     params: Params
     specs: tuple[StageSpec, ...]
+    claims: str
 
 
 def file_part(task: FileTask) -> list[dict]:
     """One partition of input files through the task's chain; returns its report rows."""
-    outputs = [
-        apply_chain(SourceFile(Path(task.root) / f, f), task.specs, task.params) for f in task.files
-    ]
-    kept, rows = _kept_and_rejected(outputs)
+    claims = Claims(task.claims)
+    outputs = [_claimed_chain(SourceFile(Path(task.root) / f, f), task, claims) for f in task.files]
+    kept, rows = _kept_and_rejected([o for o in outputs if o is not None])
     write_table(task.specs[-1].write(kept), task.out)
     return rows
 
@@ -198,17 +219,41 @@ def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -
     root = Path(params.input.dir).resolve()  # tasks may run on other machines' workers
     out_dir = reset_dir(out_dir)
     files = input_files(root)
+    claims = Claims(claims_dir(out_dir))
     tasks = [
-        FileTask(str(root), part, str(part_path(out_dir, i)), params, tuple(specs))
+        FileTask(
+            str(root), part, str(part_path(out_dir, i)), params, tuple(specs), str(claims.root)
+        )
         for i, part in enumerate(partitions(files, params.extract.partition_size))
     ]
     desc = _chain_name(specs)
     rows = map_tasks(
         file_part, tasks, execution=params.execution, desc=desc, isolation=FILE_ISOLATION
     )
-    write_report([r for part in rows for r in part], out_dir)
-    log.info("%s: %d files, %d rejected", desc, len(files), sum(len(p) for p in rows))
+    duplicates, late = claims.resolve()
+    for part, sources in late.items():
+        _drop_sources(Path(part), sources, specs[-1].out_schema)
+    claims.remove()
+    report = [r for part in rows for r in part] + duplicates
+    write_report(report, out_dir)
+    log.info(
+        "%s: %d files, %d rejected, %d exact duplicates (%d found late)",
+        desc,
+        len(files),
+        len(report),
+        len(duplicates),
+        sum(len(s) for s in late.values()),
+    )
     return out_dir
+
+
+def _drop_sources(part: Path, sources: set[str], schema: pa.Schema) -> None:
+    """Rewrite a part without the rows of ``sources``: the later files of a key whose
+    chain went on because they claimed it first (both tasks running at once). Read as
+    ``schema``, it is written as its task would have written it without them."""
+    table = schemas.read_table(part, schema)
+    keep = pc.invert(pc.is_in(table.column("source"), pa.array(sorted(sources), pa.string())))
+    write_table(table.filter(keep).combine_chunks(), part)
 
 
 def run_parts(spec: StageSpec, params: Params, src_dir: str | Path, out_dir: str | Path) -> Path:

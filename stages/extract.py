@@ -17,6 +17,7 @@ import numpy as np
 
 import schemas
 from pipeline import records as rec
+from pipeline.claims import geometry_key
 from pipeline.gltf import (
     MODE_TRIANGLES,
     Document,
@@ -332,6 +333,13 @@ def extract_source(src: SourceFile, p: ExtractInputs) -> HairMesh | Rejected:
     return extract_file(src.path, src.source, p.extract, require=p.license.require)
 
 
+def mesh_key(mesh: HairMesh) -> str:
+    """The exact geometry the rest of the chain sees: a file whose key an earlier file
+    has is that file's duplicate, whatever else (textures, metadata, name) differs."""
+    # vertex indices fit 32 bits (extract.max_vertices): half the bytes to hash
+    return geometry_key(mesh.vertices, mesh.faces.astype(np.uint32))
+
+
 SPEC = StageSpec(
     name=STAGE,
     upstream=None,
@@ -341,6 +349,7 @@ SPEC = StageSpec(
     write=rec.hair_meshes_to_table,
     fn=extract_source,
     section=extract_inputs,
+    key=mesh_key,
 )
 
 

@@ -8,8 +8,9 @@ Output layout (DESIGN section 4)::
     OUT/metrics.json                 counts by status and reason, shard summary
 
 Two hairstyles whose quantized control points are identical are one hairstyle: the
-first by source path is kept, the others are reported as ``duplicate``. Splits are a
-function of that geometry hash, so copies can never straddle train and test.
+first by source path is kept, the others are reported as ``duplicate``. (Exact copies
+never get here: extract's key stops them, pipeline/claims.py.) Splits are a function of
+that geometry hash, so copies can never straddle train and test.
 """
 
 from __future__ import annotations

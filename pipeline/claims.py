@@ -1,0 +1,99 @@
+"""Exact duplicates found before the work: a claim per (geometry key, source) on disk.
+
+A file whose key (the hash of its hair geometry after extract) was already claimed by a
+file that sorts before it skips the rest of its chain. The claims live in a folder beside
+the parts the tasks write, so every worker of a run sees them, in this process or on a
+Dask cluster, and each claim is one small file (no lock, no server):
+
+    claims/KEY/SOURCE_SHA1.json     {"source": ..., "row": ..., "went_on": ...}
+
+Timing decides only how much work is saved, never the result. The first file by source
+of every key never sees an earlier claim and always goes on; a later one goes on when it
+claims before the earlier one does (both workers busy at once), and :meth:`Claims.resolve`
+then takes it out again. After the run every later file of a key is one ``duplicate``
+report row, whichever way it went.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.records import Rejected, rejected_row
+from schemas import Reason
+
+#: claims of files whose chain went on: a later claimant that went on is taken out of its
+#: task's output part after the run
+WENT_ON = "went_on"
+
+
+def geometry_key(*arrays: np.ndarray) -> str:
+    """sha256 of the arrays' dtypes, shapes and bytes: equal exactly when the geometry is."""
+    digest = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        digest.update(f"{a.dtype.str}{a.shape}".encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest()
+
+
+class Claims:
+    """The claims of one run under ``root``."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def _path(self, key: str, source: str) -> Path:
+        name = hashlib.sha1(source.encode(), usedforsecurity=False).hexdigest()
+        return self.root / key / f"{name}.json"
+
+    def claim(self, key: str, rejected: Rejected, out: str) -> bool:
+        """Claim ``key`` for ``rejected.ident.source``; whether its chain goes on (no file
+        that sorts before it has claimed the key). ``rejected`` is its report row should it
+        be a duplicate, ``out`` the part its record goes to."""
+        source = rejected.ident.source
+        path = self._path(key, source)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        record = {"source": source, "row": rejected_row(rejected), WENT_ON: None}
+        _write(path, record)
+        if any(c["source"] < source for c in self._read(path.parent)):
+            return False
+        _write(path, {**record, WENT_ON: out})
+        return True
+
+    @staticmethod
+    def _read(folder: Path) -> list[dict]:
+        return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+
+    def resolve(self) -> tuple[list[dict], dict[str, set[str]]]:
+        """After the run: the ``duplicate`` report row of every later claimant, and, by
+        output part, the sources that went on although an earlier file has their key."""
+        rows, late = [], {}
+        if not self.root.exists():
+            return rows, late
+        for folder in sorted(self.root.iterdir()):
+            claims = sorted(self._read(folder), key=lambda c: c["source"])
+            first = claims[0]
+            for c in claims[1:]:
+                message = (
+                    f"same geometry as {first['source']} ({first['row']['hairstyle_id']}): "
+                    "exact, after extract"
+                )
+                rows.append({**c["row"], "reason": Reason.DUPLICATE, "message": message})
+                if c[WENT_ON]:
+                    late.setdefault(c[WENT_ON], set()).add(c["source"])
+        return rows, late
+
+    def remove(self) -> None:
+        shutil.rmtree(self.root, ignore_errors=True)
+
+
+def _write(path: Path, record: dict) -> None:
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(record))
+    tmp.replace(path)

@@ -1,0 +1,90 @@
+"""Exact duplicates skip the chain after extract, and timing never changes the result."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+
+import numpy as np
+import pytest
+
+import schemas
+from pipeline import runner
+from pipeline.build import chain
+from pipeline.claims import Claims
+from pipeline.io import read_report
+from pipeline.layout import claims_dir, stage_parts
+from pipeline.records import Rejected, placeholder_identity
+from pipeline.runner import run_files
+from schemas import Reason
+from tests.truth import load_truths
+
+
+def _template(source: str) -> Rejected:
+    return Rejected(placeholder_identity(source, f"{len(source):064x}"), Reason.DUPLICATE, "x", "")
+
+
+def test_the_first_source_always_goes_on_and_a_late_claimant_is_resolved(tmp_path):
+    claims = Claims(tmp_path / "claims")
+    # b claims first (its worker got there first): it goes on, then a does too
+    assert claims.claim("k", _template("b.vrm"), "part-1")
+    assert claims.claim("k", _template("a.vrm"), "part-0")
+    assert not claims.claim("k", _template("c.vrm"), "part-2")  # a and b are earlier
+    assert claims.claim("other", _template("c.vrm"), "part-2")
+    rows, late = claims.resolve()
+    assert sorted(r["source"] for r in rows) == ["b.vrm", "c.vrm"]
+    assert all(r["reason"] == Reason.DUPLICATE and "a.vrm" in r["message"] for r in rows)
+    assert late == {"part-1": {"b.vrm"}}  # c stopped; b went on and must be taken out
+
+
+def _digests(folder):
+    files = [*stage_parts(folder), folder / "report.parquet"]
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}
+
+
+@pytest.fixture
+def copies(corpus, tmp_path):
+    """Three accepted characters and two byte copies of each, in other partitions."""
+    truths = load_truths(corpus)
+    accepted = sorted(s for s, t in truths.items() if t["status"] == "accepted")[:3]
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for i, src in enumerate(accepted):
+        for copy in ("a", "m", "z"):
+            shutil.copy(corpus / src, folder / f"{copy}_{i}.vrm")
+    return folder
+
+
+@pytest.mark.parametrize("order", ["sorted", "reversed"])
+def test_copies_skip_the_chain_and_the_parts_do_not_depend_on_timing(
+    copies, params, tmp_path, monkeypatch, order
+):
+    """In reverse task order every later copy claims first and goes on; the run must still
+    give the parts and report of the sorted order."""
+    p = params.replace(input={"dir": str(copies)}, extract={"partition_size": 2})
+
+    def counting(fn, tasks, **_):
+        tasks = list(tasks)
+        seq = tasks if order == "sorted" else tasks[::-1]
+        out = {id(t): fn(t) for t in seq}
+        return [out[id(t)] for t in tasks]
+
+    ref = run_files(p, tmp_path / "ref", chain())
+    monkeypatch.setattr(runner, "map_tasks", counting)
+    out = run_files(p, tmp_path / "out", chain())
+    assert _digests(out) == _digests(ref)
+    assert not claims_dir(out).exists()
+    report = {r["source"]: r for r in read_report(out)}
+    dups = {s for s in report if not s.startswith("a_")}
+    assert set(report) == dups  # only the copies are rejected
+    for src in dups:
+        row = report[src]
+        assert (row["reason"], row["stage"]) == (Reason.DUPLICATE, "extract")
+        assert f"a_{src.split('_')[1]}" in row["message"]
+    kept = [
+        s
+        for part in stage_parts(out)
+        for s in schemas.read_table(part, schemas.PARAMETERIZED_SCHEMA).column("source").to_pylist()
+    ]
+    assert kept == ["a_0.vrm", "a_1.vrm", "a_2.vrm"]
+    assert np.all([r["n_cards_valid"] is None for r in report.values()])  # never measured
