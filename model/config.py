@@ -47,6 +47,9 @@ class ModelConfig:
     global_condition: bool = False
     #: the decoders' logits get an ordinal term over the same Fourier features
     ordinal_output: bool = False
+    #: every token's input also gets embeddings of its point's index within its card and
+    #: of the number of cards before it (counted from the kinds, so free at sampling)
+    card_structure: bool = False
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
     attr_dim: int = 16
@@ -115,6 +118,7 @@ def tiny() -> TrainConfig:
         ordinal_frequencies=8,
         global_condition=True,
         ordinal_output=True,
+        card_structure=True,
         condition=ConditionConfig(
             n_latents=32, width=128, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=1024
         ),
@@ -143,6 +147,7 @@ def small() -> TrainConfig:
         ordinal_frequencies=8,
         global_condition=True,
         ordinal_output=True,
+        card_structure=True,
         condition=ConditionConfig(
             n_latents=64, width=192, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=2048
         ),
@@ -170,6 +175,7 @@ def paper() -> TrainConfig:
         ordinal_frequencies=8,
         global_condition=True,
         ordinal_output=True,
+        card_structure=True,
         condition=ConditionConfig(
             n_latents=256, width=768, n_heads=12, n_self_layers=4, n_frequencies=8, n_points=4096
         ),

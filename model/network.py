@@ -29,6 +29,20 @@ from model.config import ModelConfig
 from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS
 
 N_KINDS = 5
+#: the card-structure embeddings' sizes: a point's index within its card (cards stop at
+#: 100 points when sampled) and the cards before it, larger values share the last row
+MAX_CARD_POSITION = 128
+MAX_CARD_NUMBER = 256
+
+
+def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, T) kinds -> the index of each point within its card (1 for a card's first
+    point, 0 on SOS / MOS / EOS) and the number of MOS up to each token, both (B, T)."""
+    t = torch.arange(kind.shape[1], device=kind.device).expand_as(kind)
+    boundary = (kind == SOS) | (kind == MOS)
+    last = torch.where(boundary, t, torch.full_like(t, -1)).cummax(dim=1).values
+    position = torch.where(kind == POINT, t - last, torch.zeros_like(t))
+    return position, (kind == MOS).long().cumsum(dim=1)
 
 
 @dataclass
@@ -126,6 +140,9 @@ class HairTransformer(nn.Module):
                 )
             self.ordinal_proj = nn.Linear(5 * 2 * cfg.ordinal_frequencies, cfg.d_model)
         self.kind_embed = nn.Embedding(N_KINDS, cfg.d_model)
+        if cfg.card_structure:
+            self.card_position_embed = nn.Embedding(MAX_CARD_POSITION, cfg.d_model)
+            self.card_number_embed = nn.Embedding(MAX_CARD_NUMBER, cfg.d_model)
         n_cond = cfg.condition.n_latents
         self.pos_embed = nn.Embedding(n_cond + cfg.tokenizer.max_length, cfg.d_model)
         self.condition = PointCloudEncoder(cfg.condition)
@@ -172,9 +189,12 @@ class HairTransformer(nn.Module):
         levels: torch.Tensor,
         offset: int = 0,
         glob: torch.Tensor | None = None,
+        structure: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """(B, T) kinds + (B, T, 5) levels -> (B, T, C) inputs, positions from ``offset``;
-        ``glob`` (B, C), the pooled condition, is added to every token when given."""
+        ``glob`` (B, C), the pooled condition, is added to every token when given.
+        ``structure``: the tokens' :func:`card_structure` when they do not start the
+        sequence (incremental decoding), else it is computed from ``kind``."""
         is_point = (kind == POINT).unsqueeze(-1)
         h = self.point_encoder(self.embed_attrs(levels))
         if self.cfg.ordinal_frequencies:
@@ -186,6 +206,10 @@ class HairTransformer(nn.Module):
         n_cond = self.cfg.condition.n_latents
         pos = torch.arange(offset, offset + kind.shape[1], device=kind.device) + n_cond
         h = h + self.pos_embed(pos)
+        if self.cfg.card_structure:
+            position, number = structure if structure is not None else card_structure(kind)
+            h = h + self.card_position_embed(position.clamp(max=MAX_CARD_POSITION - 1))
+            h = h + self.card_number_embed(number.clamp(max=MAX_CARD_NUMBER - 1))
         return h if glob is None else h + glob[:, None]
 
     def encode_condition(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -297,6 +321,9 @@ class HairTransformer(nn.Module):
             "kind": [kind],
             "levels": [levels],
             "t": 1,
+            # card_structure of the last token: SOS starts at point 0 of card 0
+            "card_position": torch.zeros(b, dtype=torch.long, device=cloud.device),
+            "card_number": torch.zeros(b, dtype=torch.long, device=cloud.device),
             "caches": [{"capacity": cap} for _ in self.blocks] if use_cache else None,
         }
         x = self.run_blocks(
@@ -308,8 +335,18 @@ class HairTransformer(nn.Module):
         """Append one token per sequence ((B,) kinds, (B, 5) levels); returns its f, (B, C)."""
         t = state["t"]
         state["t"] = t + 1
+        is_point = kind == POINT
+        position = torch.where(is_point, state["card_position"] + 1, 0)
+        number = state["card_number"] + (kind == MOS).long()
+        state["card_position"], state["card_number"] = position, number
         if state["caches"] is not None:
-            x = self.embed_tokens(kind[:, None], levels[:, None], offset=t, glob=state["glob"])
+            x = self.embed_tokens(
+                kind[:, None],
+                levels[:, None],
+                offset=t,
+                glob=state["glob"],
+                structure=(position[:, None], number[:, None]),
+            )
             return self.run_blocks(x, state["caches"])[:, -1]
         state["kind"].append(kind[:, None])
         state["levels"].append(levels[:, None])

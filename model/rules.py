@@ -27,6 +27,12 @@ class SampleConfig:
     use_cache: bool = True
     max_tokens: int = 8192
     mos: bool = True
+    #: a card ends (MOS) or the hairstyle (EOS) when the head's probability exceeds this.
+    #: The heads are trained with positive weights w (40, 2000): their odds p / (1 - p) are
+    #: w times those of the true hazard q, so 0.5 means q > 1 / (w + 1) and w / (w + 1)
+    #: means q > 0.5
+    mos_threshold: float = 0.5
+    eos_threshold: float = 0.5
     spline_stop: bool = True
     spline_threshold: float = 0.03
     spline_from_point: int = 6
@@ -111,11 +117,11 @@ class Rules:
         kind = np.full(len(mos_p), POINT, dtype=np.int64)
         open_card = self.cur_len > 0
         n_cards = self.n_done + open_card
-        wants_eos = (eos_p > 0.5) & open_card
+        wants_eos = (eos_p > cfg.eos_threshold) & open_card
         eos = wants_eos & (n_cards > cfg.eos_after_cards)
         self.events[:, EVENTS.index("eos_ignored")] += wants_eos & ~eos & ~self.done
         kind[eos] = EOS
-        mos = ~eos & open_card & (mos_p > 0.5) if cfg.mos else np.zeros_like(eos)
+        mos = ~eos & open_card & (mos_p > cfg.mos_threshold) if cfg.mos else np.zeros_like(eos)
         kind[mos] = MOS
         self.events[:, EVENTS.index("mos")] += mos & ~self.done
         hard = ~eos & ~mos & (self.cur_len >= cfg.hard_stop) if cfg.length_norm else mos & False

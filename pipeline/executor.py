@@ -20,7 +20,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-from tqdm.auto import tqdm
+# the terminal bar: tqdm.auto's notebook probe imports asyncio, 50 ms before the first file
+from tqdm import tqdm
 
 from pipeline.params import ExecutionParams
 

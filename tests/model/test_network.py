@@ -8,8 +8,8 @@ import torch
 from model import checkpoint
 from model.config import tiny
 from model.data import Sample, collate
-from model.network import HairTransformer, LossWeights, parameter_count
-from model.tokenizer import PAD, build_sequence
+from model.network import HairTransformer, LossWeights, card_structure, parameter_count
+from model.tokenizer import EOS, MOS, PAD, POINT, SOS, build_sequence
 
 torch.set_num_threads(2)
 #: the official positive weights
@@ -141,3 +141,10 @@ def test_pretrained_encoder_weights_load_from_a_local_file(tmp_path):
     )
     with pytest.raises(FileNotFoundError):
         HairTransformer(missing)
+
+
+def test_card_structure_counts_points_within_cards_and_cards_before():
+    kind = torch.tensor([[SOS, POINT, POINT, POINT, MOS, POINT, POINT, EOS, PAD]])
+    position, number = card_structure(kind)
+    assert position.tolist() == [[0, 1, 2, 3, 0, 1, 2, 0, 0]]
+    assert number.tolist() == [[0, 0, 0, 0, 1, 1, 1, 1, 1]]
