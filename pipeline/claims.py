@@ -43,27 +43,29 @@ def geometry_key(*arrays: np.ndarray) -> str:
 
 
 class Claims:
-    """The claims of one run under ``root``."""
+    """The claims of one run under ``root``; ``out``: the part the claimant's records go
+    to (one task's), for claiming."""
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, out: str | None = None):
         self.root = Path(root)
+        self.out = out
 
     def _path(self, key: str, source: str) -> Path:
         name = hashlib.sha1(source.encode(), usedforsecurity=False).hexdigest()
         return self.root / key / f"{name}.json"
 
-    def claim(self, key: str, rejected: Rejected, out: str) -> bool:
+    def claim(self, key: str, rejected: Rejected) -> bool:
         """Claim ``key`` for ``rejected.ident.source``; whether its chain goes on (no file
         that sorts before it has claimed the key). ``rejected`` is its report row should it
-        be a duplicate, ``out`` the part its record goes to."""
+        be a duplicate."""
         source = rejected.ident.source
         path = self._path(key, source)
         path.parent.mkdir(parents=True, exist_ok=True)
-        record = {"source": source, "row": rejected_row(rejected), WENT_ON: None}
+        record = {"source": source, "row": rejected_row(rejected), WENT_ON: self.out}
         _write(path, record)
         if any(c["source"] < source for c in self._read(path.parent)):
+            _write(path, {**record, WENT_ON: None})
             return False
-        _write(path, {**record, WENT_ON: out})
         return True
 
     @staticmethod

@@ -20,8 +20,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-# the terminal bar: tqdm.auto's notebook probe imports asyncio, 50 ms before the first file
-from tqdm import tqdm
+from tqdm.auto import tqdm
 
 from pipeline.params import ExecutionParams
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solveh_banded
 
 from pipeline.arrays import card_index, card_offsets, normalize
 
@@ -154,10 +155,6 @@ def solve_normals(
         rhs = np.zeros((q, 3))
         second = np.nonzero(first[:-1] & ~last[:-1])[0] + 1
         rhs[uidx[second]] = lam * normals[second - 1]
-        # scipy.linalg costs 0.15 s of imports: paid by the first hairstyle solved, not by
-        # every command that reaches this module (animehair build before its first read)
-        from scipy.linalg import solveh_banded
-
         normals[idx] = solveh_banded(ab, rhs.ravel(), check_finite=False).reshape(q, 3)
     return normalize(normals)
 

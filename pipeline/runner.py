@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
@@ -70,27 +71,19 @@ class StageSpec:
         return self.section(params) if self.section else getattr(params, self.name)
 
 
-def apply_chain(record, specs: Sequence[StageSpec], params: Params):
-    """Run one record through ``specs`` in order; stops at the first rejection."""
+def apply_chain(record, specs: Sequence[StageSpec], params: Params, claims: Claims | None = None):
+    """Run one record through ``specs`` in order; stops at the first rejection. With
+    ``claims`` (a run over input files, see :class:`FileTask`), None when an earlier file
+    by source has the key of a spec that declares one (its ``duplicate`` row comes from
+    :meth:`Claims.resolve`)."""
     for spec in specs:
         if isinstance(record, Rejected):
             return record
         record = spec.fn(record, spec.params_of(params))
-    return record
-
-
-def _claimed_chain(src: SourceFile, task: FileTask, claims: Claims):
-    """One input file through the task's chain; None when an earlier file by source has
-    its key (its ``duplicate`` row comes from :meth:`Claims.resolve`)."""
-    record = src
-    for spec in task.specs:
-        if isinstance(record, Rejected):
-            return record
-        record = spec.fn(record, spec.params_of(task.params))
-        if spec.key is None or isinstance(record, Rejected):
+        if claims is None or spec.key is None or isinstance(record, Rejected):
             continue
         template = Rejected(record.ident, schemas.Reason.DUPLICATE, spec.name, "")
-        if not claims.claim(spec.key(record), template, task.out):
+        if not claims.claim(spec.key(record), template):
             return None
     return record
 
@@ -117,8 +110,11 @@ class FileTask:
 
 def file_part(task: FileTask) -> list[dict]:
     """One partition of input files through the task's chain; returns its report rows."""
-    claims = Claims(task.claims)
-    outputs = [_claimed_chain(SourceFile(Path(task.root) / f, f), task, claims) for f in task.files]
+    claims = Claims(task.claims, out=task.out)
+    outputs = [
+        apply_chain(SourceFile(Path(task.root) / f, f), task.specs, task.params, claims)
+        for f in task.files
+    ]
     kept, rows = _kept_and_rejected([o for o in outputs if o is not None])
     write_table(task.specs[-1].write(kept), task.out)
     return rows
@@ -250,8 +246,6 @@ def _drop_sources(part: Path, sources: set[str], schema: pa.Schema) -> None:
     """Rewrite a part without the rows of ``sources``: the later files of a key whose
     chain went on because they claimed it first (both tasks running at once). Read as
     ``schema``, it is written as its task would have written it without them."""
-    import pyarrow.compute as pc  # rare: only when two tasks claimed one key at once
-
     table = schemas.read_table(part, schema)
     keep = pc.invert(pc.is_in(table.column("source"), pa.array(sorted(sources), pa.string())))
     write_table(table.filter(keep).combine_chunks(), part)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import shutil
 
-import numpy as np
 import pytest
 
 import schemas
@@ -25,13 +24,15 @@ def _template(source: str) -> Rejected:
 
 
 def test_the_first_source_always_goes_on_and_a_late_claimant_is_resolved(tmp_path):
-    claims = Claims(tmp_path / "claims")
+    def claim(key, source, out):
+        return Claims(tmp_path / "claims", out=out).claim(key, _template(source))
+
     # b claims first (its worker got there first): it goes on, then a does too
-    assert claims.claim("k", _template("b.vrm"), "part-1")
-    assert claims.claim("k", _template("a.vrm"), "part-0")
-    assert not claims.claim("k", _template("c.vrm"), "part-2")  # a and b are earlier
-    assert claims.claim("other", _template("c.vrm"), "part-2")
-    rows, late = claims.resolve()
+    assert claim("k", "b.vrm", "part-1")
+    assert claim("k", "a.vrm", "part-0")
+    assert not claim("k", "c.vrm", "part-2")  # a and b are earlier
+    assert claim("other", "c.vrm", "part-2")
+    rows, late = Claims(tmp_path / "claims").resolve()
     assert sorted(r["source"] for r in rows) == ["b.vrm", "c.vrm"]
     assert all(r["reason"] == Reason.DUPLICATE and "a.vrm" in r["message"] for r in rows)
     assert late == {"part-1": {"b.vrm"}}  # c stopped; b went on and must be taken out
@@ -63,14 +64,14 @@ def test_copies_skip_the_chain_and_the_parts_do_not_depend_on_timing(
     give the parts and report of the sorted order."""
     p = params.replace(input={"dir": str(copies)}, extract={"partition_size": 2})
 
-    def counting(fn, tasks, **_):
+    def in_order(fn, tasks, **_):
         tasks = list(tasks)
         seq = tasks if order == "sorted" else tasks[::-1]
         out = {id(t): fn(t) for t in seq}
         return [out[id(t)] for t in tasks]
 
     ref = run_files(p, tmp_path / "ref", chain())
-    monkeypatch.setattr(runner, "map_tasks", counting)
+    monkeypatch.setattr(runner, "map_tasks", in_order)
     out = run_files(p, tmp_path / "out", chain())
     assert _digests(out) == _digests(ref)
     assert not claims_dir(out).exists()
@@ -87,4 +88,4 @@ def test_copies_skip_the_chain_and_the_parts_do_not_depend_on_timing(
         for s in schemas.read_table(part, schemas.PARAMETERIZED_SCHEMA).column("source").to_pylist()
     ]
     assert kept == ["a_0.vrm", "a_1.vrm", "a_2.vrm"]
-    assert np.all([r["n_cards_valid"] is None for r in report.values()])  # never measured
+    assert all(r["n_cards_valid"] is None for r in report.values())  # never measured
