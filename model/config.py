@@ -50,6 +50,10 @@ class ModelConfig:
     #: every token's input also gets embeddings of its point's index within its card and
     #: of the number of cards before it (counted from the kinds, so free at sampling)
     card_structure: bool = False
+    #: every point token's input also gets the offsets and normals of the k cloud points
+    #: nearest to it (0: off): where the hair surface goes on from this point, and whether
+    #: it does, read straight from the condition rather than through attention
+    local_neighbours: int = 0
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
     attr_dim: int = 16

@@ -8,11 +8,18 @@
 Position ``i`` predicts token ``i + 1``. In training the cascade is teacher-forced with the
 ground-truth position and width.
 
-Two additions to the paper's network, each switchable in :class:`ModelConfig` (measured
-in the README): ordinal Fourier features of every attribute's level, added to the control
-point encoder's output (a lookup table alone must learn from scratch that level 200 is
-next to level 201), and ordinal targets (cross-entropy against a Gaussian over the
-neighbouring levels, :func:`ordinal_ce`), the same idea on the output side.
+Additions to the paper's network, each switchable in :class:`ModelConfig` (measured in
+the README):
+
+- ordinal Fourier features of every attribute's level, added to the control point
+  encoder's output (a lookup table alone must learn from scratch that level 200 is next
+  to level 201), and ordinal logits, the same idea on the output side;
+- the pooled condition added to every token (``global_condition``);
+- card structure: embeddings of a point's index within its card and of the cards before
+  it (``card_structure``);
+- local neighbours: each point token's input also gets the offsets and normals of its
+  nearest condition points (``local_neighbours``, :meth:`HairTransformer.neighbour_features`),
+  so whether and where the hair goes on from a point is read from the cloud directly.
 """
 
 from __future__ import annotations
@@ -26,13 +33,25 @@ from torch import nn
 
 from model.condition import Block, PointCloudEncoder, load_pretrained
 from model.config import ModelConfig
-from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS
+from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS, TokenizerConfig, undiscretize
 
 N_KINDS = 5
 #: the card-structure embeddings' sizes: a point's index within its card (cards stop at
 #: 100 points when sampled) and the cards before it, larger values share the last row
 MAX_CARD_POSITION = 128
 MAX_CARD_NUMBER = 256
+#: neighbour offsets are fed in units of 1/LOCAL_SCALE: 0.05, the spacing of ~1,000 cloud
+#: points over a hairstyle in the normalized frame, becomes 1
+LOCAL_SCALE = 20.0
+#: tokens whose neighbours are searched at once (bounds the (B, chunk, N) distances)
+LOCAL_CHUNK = 1024
+
+
+def level_centres(cfg: TokenizerConfig, name: str) -> torch.Tensor:
+    """The centre value of every level of attribute ``name``, (n_levels,) float32."""
+    a = cfg.attribute(name)
+    centres = undiscretize(torch.arange(a.n_levels).numpy(), edges=a.edges, levels=a.levels)
+    return torch.from_numpy(centres).float()
 
 
 def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -143,6 +162,12 @@ class HairTransformer(nn.Module):
         if cfg.card_structure:
             self.card_position_embed = nn.Embedding(MAX_CARD_POSITION, cfg.d_model)
             self.card_number_embed = nn.Embedding(MAX_CARD_NUMBER, cfg.d_model)
+        if cfg.local_neighbours:
+            for name in ATTRIBUTES[:3]:
+                self.register_buffer(
+                    f"centre_{name}", level_centres(cfg.tokenizer, name), persistent=False
+                )
+            self.local_embed = _mlp(6 * cfg.local_neighbours, cfg.d_model, cfg.d_model)
         n_cond = cfg.condition.n_latents
         self.pos_embed = nn.Embedding(n_cond + cfg.tokenizer.max_length, cfg.d_model)
         self.condition = PointCloudEncoder(cfg.condition)
@@ -190,11 +215,13 @@ class HairTransformer(nn.Module):
         offset: int = 0,
         glob: torch.Tensor | None = None,
         structure: tuple[torch.Tensor, torch.Tensor] | None = None,
+        cloud: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B, T) kinds + (B, T, 5) levels -> (B, T, C) inputs, positions from ``offset``;
         ``glob`` (B, C), the pooled condition, is added to every token when given.
         ``structure``: the tokens' :func:`card_structure` when they do not start the
-        sequence (incremental decoding), else it is computed from ``kind``."""
+        sequence (incremental decoding), else it is computed from ``kind``.
+        ``cloud`` (B, N, 6): the condition, for ``local_neighbours``."""
         is_point = (kind == POINT).unsqueeze(-1)
         h = self.point_encoder(self.embed_attrs(levels))
         if self.cfg.ordinal_frequencies:
@@ -210,7 +237,32 @@ class HairTransformer(nn.Module):
             position, number = structure if structure is not None else card_structure(kind)
             h = h + self.card_position_embed(position.clamp(max=MAX_CARD_POSITION - 1))
             h = h + self.card_number_embed(number.clamp(max=MAX_CARD_NUMBER - 1))
+        if self.cfg.local_neighbours:
+            if cloud is None:
+                raise ValueError("local_neighbours needs the condition cloud")
+            h = h + self.local_embed(self.neighbour_features(levels, cloud)) * is_point
         return h if glob is None else h + glob[:, None]
+
+    @torch.no_grad()
+    def neighbour_features(self, levels: torch.Tensor, cloud: torch.Tensor) -> torch.Tensor:
+        """(B, T, 5) levels, (B, N, 6) cloud -> (B, T, 6k): for each token's point (its
+        levels' centres), the offsets (times ``LOCAL_SCALE``) and normals of its k nearest
+        cloud points, nearest first. Searched ``LOCAL_CHUNK`` tokens at a time."""
+        k = self.cfg.local_neighbours
+        xyz = torch.stack(
+            [getattr(self, f"centre_{a}")[levels[..., i]] for i, a in enumerate(ATTRIBUTES[:3])],
+            dim=-1,
+        ).to(cloud.dtype)  # (B, T, 3)
+        pts = cloud[..., :3]
+        out = []
+        for t0 in range(0, xyz.shape[1], LOCAL_CHUNK):
+            q = xyz[:, t0 : t0 + LOCAL_CHUNK]
+            idx = torch.cdist(q, pts).topk(min(k, pts.shape[1]), dim=-1, largest=False).indices
+            near = cloud.gather(1, idx.flatten(1)[..., None].expand(-1, -1, 6))
+            near = near.view(*idx.shape, 6)  # (B, t, k, 6)
+            off = (near[..., :3] - q[:, :, None]) * LOCAL_SCALE
+            out.append(torch.cat([off, near[..., 3:]], dim=-1).flatten(2))
+        return torch.cat(out, dim=1).to(self.local_embed[0].weight.dtype)
 
     def encode_condition(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(B, N, 6) -> (B, L, C) condition tokens with their positions, and the pooled
@@ -253,7 +305,7 @@ class HairTransformer(nn.Module):
             (``ce`` there is always against the one-hot targets, whatever trains)
         """
         cond, glob = self.encode_condition(batch.cloud)  # (B, L, C), (B, C)
-        tok = self.embed_tokens(batch.kind, batch.levels, glob=glob)  # (B, T, C)
+        tok = self.embed_tokens(batch.kind, batch.levels, glob=glob, cloud=batch.cloud)  # (B, T, C)
         x = self.run_blocks(torch.cat([cond, tok], dim=1))
         f = x[:, cond.shape[1] : -1]  # (B, T-1, C): position i predicts token i+1
         nxt_kind = batch.kind[:, 1:]
@@ -316,6 +368,7 @@ class HairTransformer(nn.Module):
         levels = torch.zeros((b, 1, 5), dtype=torch.long, device=cloud.device)
         cap = cond.shape[1] + (capacity or self.cfg.tokenizer.max_length)
         state = {
+            "cloud": cloud,
             "cond": cond,
             "glob": glob,
             "kind": [kind],
@@ -327,7 +380,8 @@ class HairTransformer(nn.Module):
             "caches": [{"capacity": cap} for _ in self.blocks] if use_cache else None,
         }
         x = self.run_blocks(
-            torch.cat([cond, self.embed_tokens(kind, levels, glob=glob)], dim=1), state["caches"]
+            torch.cat([cond, self.embed_tokens(kind, levels, glob=glob, cloud=cloud)], dim=1),
+            state["caches"],
         )
         return x[:, -1], state
 
@@ -346,12 +400,14 @@ class HairTransformer(nn.Module):
                 offset=t,
                 glob=state["glob"],
                 structure=(position[:, None], number[:, None]),
+                cloud=state["cloud"],
             )
             return self.run_blocks(x, state["caches"])[:, -1]
         state["kind"].append(kind[:, None])
         state["levels"].append(levels[:, None])
         kinds, lv = torch.cat(state["kind"], dim=1), torch.cat(state["levels"], dim=1)
-        x = torch.cat([state["cond"], self.embed_tokens(kinds, lv, glob=state["glob"])], dim=1)
+        emb = self.embed_tokens(kinds, lv, glob=state["glob"], cloud=state["cloud"])
+        x = torch.cat([state["cond"], emb], dim=1)
         return self.run_blocks(x)[:, -1]
 
 

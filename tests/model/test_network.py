@@ -148,3 +148,35 @@ def test_card_structure_counts_points_within_cards_and_cards_before():
     position, number = card_structure(kind)
     assert position.tolist() == [[0, 1, 2, 3, 0, 1, 2, 0, 0]]
     assert number.tolist() == [[0, 0, 0, 0, 1, 1, 1, 1, 1]]
+
+
+def test_neighbour_features_are_the_offsets_and_normals_of_the_nearest_cloud_points():
+    import dataclasses
+
+    from model.network import LOCAL_SCALE
+    from model.tokenizer import decode_points, encode_points
+
+    cfg = dataclasses.replace(tiny().model, local_neighbours=2)
+    model = HairTransformer(cfg).eval()
+    tok = cfg.tokenizer
+    levels = torch.from_numpy(
+        encode_points(np.array([[0.0, 0.2, 0.0]]), np.array([0.01]), np.array([0.01]), tok)
+    )[None]  # (1, 1, 5)
+    centre = decode_points(levels[0].numpy(), tok)[0, :3]
+    cloud = torch.tensor(
+        [[[1, 1, 1, 0, 0, 1], [0, 0.25, 0, 1, 0, 0], [0, 0.21, 0, 0, 1, 0], [0.5, 0, 0, 0, 0, 1]]],
+        dtype=torch.float32,
+    )
+    feats = model.neighbour_features(levels, cloud)[0, 0].numpy()
+    near = cloud[0, [2, 1]].numpy()  # 0.01 then 0.05 above the point
+    want = np.concatenate([(near[:, :3] - centre) * LOCAL_SCALE, near[:, 3:]], axis=1).ravel()
+    np.testing.assert_allclose(feats, want, atol=1e-5)
+    # only point tokens get them: the embeddings of SOS / MOS do not depend on the cloud
+    kind = torch.tensor([[SOS, POINT, MOS]])
+    lv = levels.expand(1, 3, 5).clone()
+    moved = cloud.clone()
+    moved[..., :3] += 0.1
+    a = model.embed_tokens(kind, lv, cloud=cloud)
+    b = model.embed_tokens(kind, lv, cloud=moved)
+    torch.testing.assert_close(a[:, [0, 2]], b[:, [0, 2]])
+    assert not torch.allclose(a[:, 1], b[:, 1])
