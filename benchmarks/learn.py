@@ -12,11 +12,14 @@ is the unigram cross-entropy: per-attribute level frequencies of the training sp
 scored on the validation split like the model's ``val_ce``.
 
 Writes the contact sheet and the training curve (``--docs``, default docs/) and prints,
-as its last line, one JSON object with the figures the README quotes.
+as its last line, one JSON object with the figures the README quotes. ``val_ce_shuffled``
+is the validation CE with every hairstyle given another one's cloud: the gap to ``val_ce``
+is what the model takes from its condition.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import time
@@ -56,14 +59,20 @@ def unigram_ce(root: Path, tok) -> float:
     return -total / max(n, 1)
 
 
-def val_ce(ckpt: Path, root: Path) -> float:
-    """The model's one-hot cross-entropy over every validation hairstyle."""
+def val_ce(ckpt: Path, root: Path, *, shuffled: bool = False) -> float:
+    """The model's one-hot cross-entropy over every validation hairstyle. ``shuffled``:
+    each hairstyle scored under the next one's cloud instead of its own; how much higher
+    that is says how much the model reads its condition."""
     model, cfg, _ = checkpoint.load(ckpt)
     # the validation set the training run scores (model.train), here in full
     ds = ShardDataset.of_model(
         root, root / POINTCLOUDS_DIR, cfg.model, "val", seed=cfg.seed + 1, shuffle=False
     )
-    batches = list(bucketed(iter(ds), batch_size=cfg.batch_size, bucket_size=10**6, seed=0))
+    samples = list(ds)
+    if shuffled:
+        clouds = [s.cloud for s in samples[1:] + samples[:1]]
+        samples = [dataclasses.replace(s, cloud=c) for s, c in zip(samples, clouds, strict=True)]
+    batches = list(bucketed(iter(samples), batch_size=cfg.batch_size, bucket_size=10**6, seed=0))
     return evaluate_loss(model, batches, cfg, torch.device("cpu"))["ce"]
 
 
@@ -117,7 +126,7 @@ def main() -> None:
     history = json.loads((out / "history.json").read_text())
     ckpt = model_path(out)
     unigram = unigram_ce(data, cfg.model.tokenizer)
-    vce = val_ce(ckpt, data)
+    vce, vce_shuffled = val_ce(ckpt, data), val_ce(ckpt, data, shuffled=True)
     t1 = time.perf_counter()
     ev = evaluate(
         ckpt,
@@ -142,6 +151,7 @@ def main() -> None:
         json.dumps(
             {
                 "val_ce": round(vce, 3),
+                "val_ce_shuffled": round(vce_shuffled, 3),
                 "unigram_ce": round(unigram, 3),
                 "chamfer": {k: round(v, 5) for k, v in med.items()},
                 "eos_rate": ev["eos_rate"],
