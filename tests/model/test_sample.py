@@ -6,6 +6,7 @@ import dataclasses
 import json
 
 import numpy as np
+import pytest
 import torch
 import trimesh
 
@@ -17,9 +18,11 @@ from model.tokenizer import TokenizerConfig, discretize
 TOK = TokenizerConfig()
 
 
-def test_cached_equals_uncached_at_temperature_zero():
+@pytest.mark.parametrize("local_neighbours", [0, 8])
+def test_cached_equals_uncached_at_temperature_zero(local_neighbours):
     torch.manual_seed(0)
-    model = HairTransformer(tiny().model).eval()
+    model_cfg = dataclasses.replace(tiny().model, local_neighbours=local_neighbours)
+    model = HairTransformer(model_cfg).eval()
     cloud = torch.randn(2, 64, 6)
     cfg = SampleConfig(temperature=0.0, max_tokens=40, root_check=False)
     a = generate(model, cloud, cfg)
