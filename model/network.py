@@ -33,7 +33,7 @@ from torch import nn
 
 from model.condition import Block, PointCloudEncoder, load_pretrained
 from model.config import ModelConfig
-from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS, TokenizerConfig, undiscretize
+from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS, level_values
 
 N_KINDS = 5
 #: the card-structure embeddings' sizes: a point's index within its card (cards stop at
@@ -45,13 +45,6 @@ MAX_CARD_NUMBER = 256
 LOCAL_SCALE = 20.0
 #: tokens whose neighbours are searched at once (bounds the (B, chunk, N) distances)
 LOCAL_CHUNK = 1024
-
-
-def level_centres(cfg: TokenizerConfig, name: str) -> torch.Tensor:
-    """The centre value of every level of attribute ``name``, (n_levels,) float32."""
-    a = cfg.attribute(name)
-    centres = undiscretize(torch.arange(a.n_levels).numpy(), edges=a.edges, levels=a.levels)
-    return torch.from_numpy(centres).float()
 
 
 def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -163,10 +156,10 @@ class HairTransformer(nn.Module):
             self.card_position_embed = nn.Embedding(MAX_CARD_POSITION, cfg.d_model)
             self.card_number_embed = nn.Embedding(MAX_CARD_NUMBER, cfg.d_model)
         if cfg.local_neighbours:
-            for name in ATTRIBUTES[:3]:
-                self.register_buffer(
-                    f"centre_{name}", level_centres(cfg.tokenizer, name), persistent=False
-                )
+            values = level_values(cfg.tokenizer)  # the position tables: x, y, z
+            for i, name in enumerate(ATTRIBUTES[:3]):
+                centres = torch.from_numpy(values[i]).float()
+                self.register_buffer(f"centre_{name}", centres, persistent=False)
             self.local_embed = _mlp(6 * cfg.local_neighbours, cfg.d_model, cfg.d_model)
         n_cond = cfg.condition.n_latents
         self.pos_embed = nn.Embedding(n_cond + cfg.tokenizer.max_length, cfg.d_model)
@@ -257,7 +250,7 @@ class HairTransformer(nn.Module):
         out = []
         for t0 in range(0, xyz.shape[1], LOCAL_CHUNK):
             q = xyz[:, t0 : t0 + LOCAL_CHUNK]
-            idx = torch.cdist(q, pts).topk(min(k, pts.shape[1]), dim=-1, largest=False).indices
+            idx = torch.cdist(q, pts).topk(k, dim=-1, largest=False).indices
             near = cloud.gather(1, idx.flatten(1)[..., None].expand(-1, -1, 6))
             near = near.view(*idx.shape, 6)  # (B, t, k, 6)
             off = (near[..., :3] - q[:, :, None]) * LOCAL_SCALE

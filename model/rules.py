@@ -7,7 +7,6 @@ them.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from functools import cache
 
@@ -16,7 +15,7 @@ import torch
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
-from model.tokenizer import ATTRIBUTES, EOS, MOS, POINT, TokenizerConfig, undiscretize
+from model.tokenizer import EOS, MOS, POINT, TokenizerConfig, level_values
 
 
 @dataclass(frozen=True)
@@ -69,15 +68,6 @@ def _extrapolation_table(window: int) -> np.ndarray:
     for m in range(1, window + 1):
         table[m, window - m :] = extrapolation_weights(m)
     return table
-
-
-@cache
-def level_values(tok: TokenizerConfig) -> tuple[np.ndarray, ...]:
-    """Value of every level of each attribute (the decoding lookup tables)."""
-    return tuple(
-        undiscretize(np.arange(tok.attribute(a).n_levels), **dataclasses.asdict(tok.attribute(a)))
-        for a in ATTRIBUTES
-    )
 
 
 def _top_combinations(logp: list[np.ndarray], k: int) -> np.ndarray:

@@ -41,8 +41,8 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 from model.network import HairTransformer
-from model.rules import EVENTS, Rules, SampleConfig, level_values
-from model.tokenizer import POINT
+from model.rules import EVENTS, Rules, SampleConfig
+from model.tokenizer import POINT, level_values
 
 log = logging.getLogger(__name__)
 

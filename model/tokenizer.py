@@ -12,6 +12,7 @@ Each ``p`` is one control point: five level indices (x, y, z, width, thickness).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -85,6 +86,16 @@ def undiscretize(index: np.ndarray, *, edges, levels) -> np.ndarray:
     offset = np.concatenate([[0], bounds[:-1]])
     step = (e[seg + 1] - e[seg]) / lv[seg]
     return e[seg] + (idx - offset[seg] + 0.5) * step
+
+
+@cache
+def level_values(cfg: TokenizerConfig) -> tuple[np.ndarray, ...]:
+    """Value of every level of each attribute (the decoding lookup tables), float64;
+    shared between callers, not to be written to."""
+    return tuple(
+        undiscretize(np.arange(cfg.attribute(a).n_levels), **asdict(cfg.attribute(a)))
+        for a in ATTRIBUTES
+    )
 
 
 def encode_points(
