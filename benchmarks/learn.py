@@ -1,6 +1,7 @@
 """Does the model learn the distribution? Train on a generated corpus, judge on test hairstyles.
 
     python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset tiny]
+    python -m benchmarks.learn --reuse-model [--sample JSON]   # score the last model again
 
 Synthesizes ``--n`` characters (not timed, cached under .bench/), builds them on the
 stages' Dask cluster, trains the preset for ``--minutes`` of wall clock on this machine,
@@ -15,6 +16,9 @@ Writes the contact sheet and the training curve (``--docs``, default docs/) and 
 as its last line, one JSON object with the figures the README quotes. ``val_ce_shuffled``
 is the validation CE with every hairstyle given another one's cloud: the gap to ``val_ce``
 is what the model takes from its condition.
+
+``--reuse-model`` skips training and scores the model the last run left in .bench/ (with
+``--sample``, under other sampling rules): the same figures for the same weights.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from model.sample import SampleConfig
 from model.tokenizer import encode_points
 from model.train import evaluate_loss, train
 from pipeline.build import build, reference_surface
-from pipeline.layout import POINTCLOUDS_DIR, model_path
+from pipeline.layout import POINTCLOUDS_DIR, metrics_path, model_path
 from pipeline.params import default_params
 from pipeline.readers import iter_hairstyles
 
@@ -108,6 +112,10 @@ def main() -> None:
     ap.add_argument("--preset", default="tiny")
     ap.add_argument("--docs", default=str(REPO / "docs"), help="folder for the pictures")
     ap.add_argument("--override", default="{}", help="JSON of config keys to override")
+    ap.add_argument(
+        "--reuse-model", action="store_true", help="score the last run's model, no training"
+    )
+    ap.add_argument("--sample", default="{}", help="JSON of SampleConfig fields to override")
     args = ap.parse_args()
     torch.manual_seed(0)
     root = corpus(args.n, seed=21)
@@ -121,19 +129,27 @@ def main() -> None:
     built = time.perf_counter() - t0
     cfg = load_config(args.preset, json.loads(args.override))
     out = CACHE / "learn-model"
-    shutil.rmtree(out, ignore_errors=True)
-    metrics = train(cfg, data, data / POINTCLOUDS_DIR, out, minutes=args.minutes, progress=False)
+    if args.reuse_model:
+        if not (metrics_path(out).exists() and model_path(out).exists()):
+            raise SystemExit(f"--reuse-model: no trained model in {out}; run without it first")
+        metrics = json.loads(metrics_path(out).read_text())
+    else:
+        shutil.rmtree(out, ignore_errors=True)
+        metrics = train(
+            cfg, data, data / POINTCLOUDS_DIR, out, minutes=args.minutes, progress=False
+        )
     history = json.loads((out / "history.json").read_text())
     ckpt = model_path(out)
     unigram = unigram_ce(data, cfg.model.tokenizer)
     vce, vce_shuffled = val_ce(ckpt, data), val_ce(ckpt, data, shuffled=True)
     t1 = time.perf_counter()
+    sample = dataclasses.replace(SampleConfig(temperature=0.0), **json.loads(args.sample))
     ev = evaluate(
         ckpt,
         data,
         data / POINTCLOUDS_DIR,
         CACHE / "learn-eval",
-        cfg=EvalConfig(args.tests, "test", 0, SampleConfig(temperature=0.0), batch=args.tests),
+        cfg=EvalConfig(args.tests, "test", 0, sample, batch=args.tests),
         reference=reference_surface(root, params),
     )
     sampled = time.perf_counter() - t1
