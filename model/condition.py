@@ -139,11 +139,6 @@ class PointCloudEncoder(nn.Module):
         self.ln_out = nn.LayerNorm(cfg.width)
 
     def forward(self, cloud: torch.Tensor) -> torch.Tensor:
-        return self.encode(cloud)[0]
-
-    def encode(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The condition tokens (B, n_latents, width) and each cloud point's own embedding
-        (B, N, width), the keys the latents read."""
         pos, nrm = cloud[..., :3], cloud[..., 3:6]
         feats = torch.cat(
             [
@@ -158,7 +153,7 @@ class PointCloudEncoder(nn.Module):
         lat = lat + self.cross_mlp(lat)
         for layer in self.layers:
             lat = layer(lat)
-        return self.ln_out(lat), kv
+        return self.ln_out(lat)
 
 
 def load_pretrained(encoder: PointCloudEncoder, path: str | Path) -> None:

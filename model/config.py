@@ -54,10 +54,6 @@ class ModelConfig:
     #: nearest to it (0: off): where the hair surface goes on from this point, and whether
     #: it does, read straight from the condition rather than through attention
     local_neighbours: int = 0
-    #: a pointer head picks each card's root among the condition's points (a softmax over
-    #: the cloud); sampling keeps the root near the point it picks. Without it the roots
-    #: come from the sequence alone: the decoders barely read the cloud
-    root_pointer: bool = False
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
     attr_dim: int = 16

@@ -19,10 +19,7 @@ the README):
   it (``card_structure``);
 - local neighbours: each point token's input also gets the offsets and normals of its
   nearest condition points (``local_neighbours``, :meth:`HairTransformer.neighbour_features`),
-  so whether and where the hair goes on from a point is read from the cloud directly;
-- a root pointer (``root_pointer``): at SOS and every MOS, a softmax over the condition's
-  points says where the next card's root is (:meth:`HairTransformer.root_loss`); sampling
-  keeps the root's levels near the point it picks (:mod:`model.sample`).
+  so whether and where the hair goes on from a point is read from the cloud directly.
 """
 
 from __future__ import annotations
@@ -34,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from model.condition import Block, MultiHeadAttention, PointCloudEncoder, load_pretrained
+from model.condition import Block, PointCloudEncoder, load_pretrained
 from model.config import ModelConfig
 from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS, level_values
 
@@ -48,10 +45,6 @@ MAX_CARD_NUMBER = 256
 LOCAL_SCALE = 20.0
 #: tokens whose neighbours are searched at once (bounds the (B, chunk, N) distances)
 LOCAL_CHUNK = 1024
-#: the root pointer is trained on the probability mass of the cloud points within this
-#: distance of the true root (or of the nearest one, where none is): the sampler's root
-#: threshold, and about half the spacing of ~1,000 cloud points over a hairstyle
-ROOT_RADIUS = 0.03
 
 
 def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -74,15 +67,6 @@ class Batch:
 
     def to(self, device) -> Batch:
         return Batch(self.cloud.to(device), self.kind.to(device), self.levels.to(device))
-
-
-@dataclass
-class Condition:
-    """What the network makes of a point cloud."""
-
-    tokens: torch.Tensor  # (B, L, C): the condition tokens, positions added
-    glob: torch.Tensor | None  # (B, C): pooled, added to every token (global_condition)
-    root_keys: torch.Tensor | None  # (B, N, C): one per cloud point (root_pointer)
 
 
 @dataclass(frozen=True)
@@ -171,21 +155,12 @@ class HairTransformer(nn.Module):
         if cfg.card_structure:
             self.card_position_embed = nn.Embedding(MAX_CARD_POSITION, cfg.d_model)
             self.card_number_embed = nn.Embedding(MAX_CARD_NUMBER, cfg.d_model)
-        if cfg.local_neighbours or cfg.root_pointer:
+        if cfg.local_neighbours:
             values = level_values(cfg.tokenizer)  # the position tables: x, y, z
             for i, name in enumerate(ATTRIBUTES[:3]):
                 centres = torch.from_numpy(values[i]).float()
                 self.register_buffer(f"centre_{name}", centres, persistent=False)
-        if cfg.local_neighbours:
             self.local_embed = _mlp(6 * cfg.local_neighbours, cfg.d_model, cfg.d_model)
-        if cfg.root_pointer:
-            w = cfg.condition.width
-            # each cloud point reads the latents (is it at the top of a strand?), then
-            # becomes a key the query of SOS / MOS is matched against
-            self.root_ln = nn.LayerNorm(w)
-            self.root_context = MultiHeadAttention(w, cfg.condition.n_heads, kv_dim=w)
-            self.root_key = _mlp(w, cfg.decoder_hidden, cfg.d_model)
-            self.root_query = _mlp(cfg.d_model, cfg.decoder_hidden, cfg.d_model)
         n_cond = cfg.condition.n_latents
         self.pos_embed = nn.Embedding(n_cond + cfg.tokenizer.max_length, cfg.d_model)
         self.condition = PointCloudEncoder(cfg.condition)
@@ -261,20 +236,16 @@ class HairTransformer(nn.Module):
             h = h + self.local_embed(self.neighbour_features(levels, cloud)) * is_point
         return h if glob is None else h + glob[:, None]
 
-    def positions(self, levels: torch.Tensor) -> torch.Tensor:
-        """(..., >=3) levels -> (..., 3) their x, y, z level centres (float32)."""
-        return torch.stack(
-            [getattr(self, f"centre_{a}")[levels[..., i]] for i, a in enumerate(ATTRIBUTES[:3])],
-            dim=-1,
-        )
-
     @torch.no_grad()
     def neighbour_features(self, levels: torch.Tensor, cloud: torch.Tensor) -> torch.Tensor:
         """(B, T, 5) levels, (B, N, 6) cloud -> (B, T, 6k): for each token's point (its
         levels' centres), the offsets (times ``LOCAL_SCALE``) and normals of its k nearest
         cloud points, nearest first. Searched ``LOCAL_CHUNK`` tokens at a time."""
         k = self.cfg.local_neighbours
-        xyz = self.positions(levels).to(cloud.dtype)  # (B, T, 3)
+        xyz = torch.stack(
+            [getattr(self, f"centre_{a}")[levels[..., i]] for i, a in enumerate(ATTRIBUTES[:3])],
+            dim=-1,
+        ).to(cloud.dtype)  # (B, T, 3)
         pts = cloud[..., :3]
         out = []
         for t0 in range(0, xyz.shape[1], LOCAL_CHUNK):
@@ -286,18 +257,14 @@ class HairTransformer(nn.Module):
             out.append(torch.cat([off, near[..., 3:]], dim=-1).flatten(2))
         return torch.cat(out, dim=1).to(self.local_embed[0].weight.dtype)
 
-    def encode_condition(self, cloud: torch.Tensor) -> Condition:
-        """(B, N, 6) -> the condition tokens with their positions, the pooled condition and
-        the root pointer's keys (:class:`Condition`)."""
-        latents, points = self.condition.encode(cloud)
+    def encode_condition(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(B, N, 6) -> (B, L, C) condition tokens with their positions, and the pooled
+        condition (B, C) added to every token (``global_condition``), else None."""
+        latents = self.condition(cloud)
         cond = self.cond_proj(latents)
         pos = torch.arange(cond.shape[1], device=cloud.device)
         glob = self.cond_global(latents.mean(1)) if self.cfg.global_condition else None
-        keys = None
-        if self.cfg.root_pointer:
-            ctx = points + self.root_context(self.root_ln(points), latents)
-            keys = self.root_key(ctx)
-        return Condition(cond + self.pos_embed(pos), glob, keys)
+        return cond + self.pos_embed(pos), glob
 
     def run_blocks(self, x: torch.Tensor, caches: list[dict] | None = None) -> torch.Tensor:
         for i, block in enumerate(self.blocks):
@@ -319,41 +286,6 @@ class HairTransformer(nn.Module):
         """MOS and EOS logits, (...,) each."""
         return self.mos_head(f).squeeze(-1), self.eos_head(f).squeeze(-1)
 
-    def root_logits(self, f: torch.Tensor, keys: torch.Tensor) -> torch.Tensor:
-        """(B, R, C) features of SOS / MOS tokens, (B, N, C) pointer keys -> (B, R, N):
-        the logit of each cloud point being where the next card's root is."""
-        q = self.root_query(f)
-        return q @ keys.transpose(1, 2) / math.sqrt(q.shape[-1])
-
-    def root_loss(
-        self,
-        f: torch.Tensor,
-        keys: torch.Tensor,
-        start: torch.Tensor,
-        root: torch.Tensor,
-        cloud: torch.Tensor,
-    ) -> torch.Tensor:
-        """The pointer's loss: minus the log of the probability mass it puts on the cloud
-        points within ``ROOT_RADIUS`` of each true root (the nearest point where none is).
-
-        f (B, T, C) features; ``start`` (B, T) marks those that predict a card's first
-        point, ``root`` (B, T, >=3) the levels they predict; cloud (B, N, 6).
-        """
-        b, t = start.nonzero(as_tuple=True)
-        if len(b) == 0:
-            return f.sum() * 0.0
-        rank = start.long().cumsum(1)[b, t] - 1  # which root of its hairstyle
-        shape = (f.shape[0], int(rank.max()) + 1)
-        q = f.new_zeros((*shape, f.shape[-1]))
-        q[b, rank] = f[b, t]
-        logits = self.root_logits(q, keys).float()[b, rank]  # (R, N)
-        xyz = cloud.new_zeros((*shape, 3))
-        xyz[b, rank] = self.positions(root[b, t]).to(cloud.dtype)
-        dist = torch.cdist(xyz, cloud[..., :3])[b, rank].float()  # (R, N)
-        radius = dist.min(-1, keepdim=True).values.clamp(min=ROOT_RADIUS)
-        inside = logits.masked_fill(dist > radius, float("-inf"))
-        return (logits.logsumexp(-1) - inside.logsumexp(-1)).mean()
-
     # ------------------------------------------------------------------ training pass
 
     def forward(self, batch: Batch, weights: LossWeights):
@@ -365,10 +297,10 @@ class HairTransformer(nn.Module):
         loss : scalar tensor, CE(attributes) + BCE(EOS) + BCE(MOS); parts in ``logits["parts"]``
             (``ce`` there is always against the one-hot targets, whatever trains)
         """
-        c = self.encode_condition(batch.cloud)
-        tok = self.embed_tokens(batch.kind, batch.levels, glob=c.glob, cloud=batch.cloud)
-        x = self.run_blocks(torch.cat([c.tokens, tok], dim=1))  # (B, L + T, C)
-        f = x[:, c.tokens.shape[1] : -1]  # (B, T-1, C): position i predicts token i+1
+        cond, glob = self.encode_condition(batch.cloud)  # (B, L, C), (B, C)
+        tok = self.embed_tokens(batch.kind, batch.levels, glob=glob, cloud=batch.cloud)  # (B, T, C)
+        x = self.run_blocks(torch.cat([cond, tok], dim=1))
+        f = x[:, cond.shape[1] : -1]  # (B, T-1, C): position i predicts token i+1
         nxt_kind = batch.kind[:, 1:]
         nxt = batch.levels[:, 1:]
         valid = (nxt_kind != PAD) & (batch.kind[:, :-1] != PAD)
@@ -403,13 +335,6 @@ class HairTransformer(nn.Module):
             pos_weight=torch.tensor(weights.eos_pos_weight, device=f.device),
         )
         loss = ce_train + mos + eos
-        parts = {}
-        if c.root_keys is not None:
-            cur = batch.kind[:, :-1]
-            start = ((cur == SOS) | (cur == MOS)) & point
-            root = self.root_loss(f, c.root_keys, start, nxt, batch.cloud)
-            loss = loss + root
-            parts["root"] = root.detach()
         logits = {
             **dict(zip(ATTRIBUTES, heads, strict=True)),
             "mos": mos_logit,
@@ -419,7 +344,6 @@ class HairTransformer(nn.Module):
                 **{f"ce_{a}": h.detach() for a, h in zip(ATTRIBUTES, hard, strict=True)},
                 "mos": mos.detach(),
                 "eos": eos.detach(),
-                **parts,
             },
         }
         return logits, loss
@@ -432,14 +356,12 @@ class HairTransformer(nn.Module):
         ``capacity``: tokens the KV cache is sized for (default: the maximum length).
         """
         b = cloud.shape[0]
-        c = self.encode_condition(cloud)
-        cond, glob = c.tokens, c.glob
+        cond, glob = self.encode_condition(cloud)
         kind = torch.full((b, 1), SOS, dtype=torch.long, device=cloud.device)
         levels = torch.zeros((b, 1, 5), dtype=torch.long, device=cloud.device)
         cap = cond.shape[1] + (capacity or self.cfg.tokenizer.max_length)
         state = {
             "cloud": cloud,
-            "root_keys": c.root_keys,
             "cond": cond,
             "glob": glob,
             "kind": [kind],

@@ -38,33 +38,16 @@ class SampleConfig:
     #: points of the card fitted by the extrapolating spline
     spline_window: int = 8
     eos_after_cards: int = 10
-    #: EOS is honoured only once this share of the input cloud lies within
-    #: ``coverage_radius`` of a generated point (0: off): hair is still missing. Every true
-    #: hairstyle of the embedded corpus covers all of its cloud at 0.02
-    eos_coverage: float = 0.0
-    coverage_radius: float = 0.02
-    #: a point after a card's root farther than this from the input cloud becomes an MOS:
-    #: no hair is there. Every true control point of the embedded corpus lies within 0.031
-    #: of its 10,000-point cloud (99.9% within 0.013), so true cards are never cut
-    surface_stop: bool = False
-    surface_threshold: float = 0.04
     root_check: bool = True
     root_threshold: float = 0.03
     root_candidates: int = 10
-    #: with a model that has a root pointer, a card's first point keeps x, y and z within
-    #: this distance of the cloud point the pointer picks
-    root_pointer: bool = True
-    root_window: float = 0.03
-    #: the pointer may not pick a cloud point this close to a point already generated
-    #: (0: off): hair already drawn is not where a new card starts
-    root_exclusion: float = 0.0
     length_norm: bool = True
     resample_over: int = 90
     resample_to: int = 90
     hard_stop: int = 100
 
 
-EVENTS = ("mos", "spline_stop", "root_fixed", "hard_stop", "eos_ignored", "surface_stop")
+EVENTS = ("mos", "spline_stop", "root_fixed", "hard_stop", "eos_ignored")
 
 
 @cache
@@ -113,9 +96,6 @@ class Rules:
         self.events = np.zeros((b, len(EVENTS)), dtype=np.int64)
         self.cards: list[list[list[np.ndarray]]] = [[] for _ in range(b)]
         self.current: list[list[np.ndarray]] = [[] for _ in range(b)]
-        # which input points lie within coverage_radius of a generated point
-        self.covered = [np.zeros(t.n, dtype=bool) for t in trees] if cfg.eos_coverage else None
-        self.coverage = np.zeros(b)
 
     def xyz(self, levels: np.ndarray) -> np.ndarray:
         """(n, 3) positions of (n, >=3) levels."""
@@ -128,7 +108,7 @@ class Rules:
         open_card = self.cur_len > 0
         n_cards = self.n_done + open_card
         wants_eos = (eos_p > cfg.eos_threshold) & open_card
-        eos = wants_eos & (n_cards > cfg.eos_after_cards) & (self.coverage >= cfg.eos_coverage)
+        eos = wants_eos & (n_cards > cfg.eos_after_cards)
         self.events[:, EVENTS.index("eos_ignored")] += wants_eos & ~eos & ~self.done
         kind[eos] = EOS
         mos = ~eos & open_card & (mos_p > cfg.mos_threshold) if cfg.mos else np.zeros_like(eos)
@@ -178,36 +158,13 @@ class Rules:
         self.events[rows[stray], EVENTS.index("spline_stop")] += 1
         return kind
 
-    def surface_stops(self, levels: np.ndarray, kind: np.ndarray) -> np.ndarray:
-        """Points after a card's root that lie off the input cloud become MOS."""
-        cfg = self.cfg
-        if not cfg.surface_stop:
-            return kind
-        rows = np.nonzero((kind == POINT) & (self.cur_len > 0) & ~self.done)[0]
-        if len(rows) == 0:
-            return kind
-        here = self.xyz(levels[rows])
-        dist = np.array([self.trees[i].query(p)[0] for i, p in zip(rows, here, strict=True)])
-        off = rows[dist > cfg.surface_threshold]
-        kind[off] = MOS
-        self.events[off, EVENTS.index("surface_stop")] += 1
-        return kind
-
     def record(self, kind: np.ndarray, levels: np.ndarray) -> None:
         """Append points, close cards at MOS / EOS, finish sequences at EOS."""
-        cfg = self.cfg
         for i in np.nonzero(~self.done)[0]:
             if kind[i] == POINT:
                 self.current[i].append(levels[i])
-                slot = self.cur_len[i] % self.window
-                self.cur_xyz[i, slot] = self.xyz(levels[i : i + 1])[0]
+                self.cur_xyz[i, self.cur_len[i] % self.window] = self.xyz(levels[i : i + 1])[0]
                 self.cur_len[i] += 1
-                if self.covered is not None:
-                    near = self.trees[i].query_ball_point(
-                        self.cur_xyz[i, slot], cfg.coverage_radius
-                    )
-                    self.covered[i][near] = True
-                    self.coverage[i] = self.covered[i].mean()
                 continue
             if self.current[i]:
                 self.cards[i].append(self.current[i])

@@ -6,8 +6,6 @@ each switchable:
 - from a card's 6th point, a point farther than 0.03 from the cubic-spline
   extrapolation of the card so far becomes an MOS instead;
 - EOS is honoured only once more than 10 cards exist;
-- the root pointer (a model trained with ``root_pointer``): a card's first point is kept
-  within ``root_window`` of the cloud point the pointer picks;
 - root verification: a card's first point farther than 0.03 from the input cloud is
   replaced by the first of the 10 most probable xyz combinations within 0.03 (else the
   nearest of them);
@@ -25,8 +23,7 @@ the data and stop at 100.
 The decoding interface a model offers (:class:`model.network.HairTransformer`):
 ``start(clouds) -> (f, state)``, ``step(state, kinds, levels) -> f``,
 ``stop_logits(f) -> (mos, eos)``, ``position_logits(f)``, ``width_logits(f, levels)``,
-``thickness_logits(f, levels)`` and ``cfg.tokenizer``; with ``cfg.root_pointer``,
-``root_logits(f, keys)`` and the state's ``cloud`` and ``root_keys``.
+``thickness_logits(f, levels)`` and ``cfg.tokenizer``.
 """
 
 from __future__ import annotations
@@ -106,8 +103,6 @@ def generate(
     gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
     pts_in = input_points or [c[:, :3].float().cpu().numpy() for c in clouds]
     rules = Rules(b, cfg, tok, [cKDTree(p) for p in pts_in])
-    pointer = cfg.root_pointer and getattr(model.cfg, "root_pointer", False)
-    centres = [torch.from_numpy(v).float().to(device) for v in level_values(tok)[:3]]
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
     levels = torch.zeros((b, 5), dtype=torch.long, device=device)
@@ -118,11 +113,8 @@ def generate(
         mos_p = torch.sigmoid(mos_l.float()).cpu().numpy()
         eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
         pos = [lg.float() for lg in model.position_logits(f)]
-        kind = rules.kinds(mos_p, eos_p)
-        starts = np.nonzero((kind == POINT) & (rules.cur_len == 0) & ~rules.done)[0]
-        if pointer and len(starts):
-            _point_roots(model, state, f, pos, centres, starts, cfg, gen, rules)
         xyz = torch.stack([_pick(lg, cfg, gen) for lg in pos], dim=1).cpu().numpy()  # (B, 3)
+        kind = rules.kinds(mos_p, eos_p)
         xyz = rules.verify_roots(xyz, pos, kind)
         levels.zero_()
         levels[:, :3] = torch.from_numpy(xyz).to(device)
@@ -130,7 +122,6 @@ def generate(
         levels[:, 4] = _pick(model.thickness_logits(f, levels).float(), cfg, gen)
         lv = levels.cpu().numpy().copy()  # the tensor is reused next step
         kind = rules.spline_stops(lv, kind)
-        kind = rules.surface_stops(lv, kind)
         n_tokens += ~rules.done
         rules.record(kind, lv)
         kinds = torch.from_numpy(kind).to(device)
@@ -142,30 +133,6 @@ def generate(
         ended = "eos" if rules.done[i] else "max_tokens"
         out.append(_decode(cards, tok, cfg, int(n_tokens[i]), events, ended))
     return out
-
-
-def _point_roots(model, state, f, pos, centres, starts, cfg: SampleConfig, gen, rules) -> None:
-    """The sequences in ``starts`` begin a card: the root pointer picks a cloud point for
-    each, and their x, y, z logits (``pos``, changed in place) keep only the levels within
-    ``cfg.root_window`` of it (at least the nearest level)."""
-    rows = torch.from_numpy(starts).to(f.device)
-    logits = model.root_logits(f[rows, None], state["root_keys"][rows])[:, 0].float()
-    if cfg.root_exclusion > 0:
-        cloud = state["cloud"][..., :3].float()
-        for r, i in enumerate(starts):
-            drawn = [lv for card in rules.cards[i] for lv in card]
-            if not drawn:
-                continue
-            xyz = torch.from_numpy(rules.xyz(np.array(drawn))).float().to(f.device)
-            near = torch.cdist(cloud[i], xyz).min(-1).values <= cfg.root_exclusion
-            if not near.all():
-                logits[r] = logits[r].masked_fill(near, float("-inf"))
-    target = state["cloud"][rows, _pick(logits, cfg, gen), :3].float()  # (r, 3)
-    for a, lg in enumerate(pos):
-        d = (centres[a][None] - target[:, a : a + 1]).abs()  # (r, levels)
-        far = d > cfg.root_window
-        far[torch.arange(len(rows)), d.argmin(1)] = False
-        lg[rows] = lg[rows].masked_fill(far, float("-inf"))
 
 
 def _decode(cards, tok, cfg: SampleConfig, n_tokens: int, events: dict, ended: str) -> Generated:

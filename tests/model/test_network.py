@@ -39,10 +39,7 @@ def test_attention_is_causal():
     batch = collate(_samples(1))
     base = model.run_blocks(
         torch.cat(
-            [
-                model.encode_condition(batch.cloud).tokens,
-                model.embed_tokens(batch.kind, batch.levels),
-            ],
+            [model.encode_condition(batch.cloud)[0], model.embed_tokens(batch.kind, batch.levels)],
             1,
         )
     )
@@ -50,7 +47,7 @@ def test_attention_is_causal():
     changed[0, -2] = (changed[0, -2] + 7) % 100
     after = model.run_blocks(
         torch.cat(
-            [model.encode_condition(batch.cloud).tokens, model.embed_tokens(batch.kind, changed)], 1
+            [model.encode_condition(batch.cloud)[0], model.embed_tokens(batch.kind, changed)], 1
         )
     )
     n_cond = model.cfg.condition.n_latents
@@ -183,75 +180,3 @@ def test_neighbour_features_are_the_offsets_and_normals_of_the_nearest_cloud_poi
     b = model.embed_tokens(kind, lv, cloud=moved)
     torch.testing.assert_close(a[:, [0, 2]], b[:, [0, 2]])
     assert not torch.allclose(a[:, 1], b[:, 1])
-
-
-def _pointer_model(seed=0):
-    import dataclasses
-
-    torch.manual_seed(seed)
-    return HairTransformer(dataclasses.replace(tiny().model, root_pointer=True))
-
-
-def test_root_loss_is_the_log_of_the_mass_near_the_true_root():
-    from model.network import ROOT_RADIUS
-    from model.tokenizer import decode_points, encode_points
-
-    model = _pointer_model().eval()
-    tok = model.cfg.tokenizer
-    lv = encode_points(np.array([[0.0, 0.2, 0.0]]), np.array([0.01]), np.array([0.01]), tok)
-    root = decode_points(lv, tok)[0, :3]
-    levels = torch.from_numpy(lv)[None]  # (1, 1, 5)
-    # two points inside the radius, one just outside, one far
-    offsets = [[0.01, 0, 0], [0, -0.02, 0], [0, 0, 1.5 * ROOT_RADIUS], [0.3, 0.3, 0.3]]
-    cloud = torch.zeros(1, 4, 6)
-    cloud[0, :, :3] = torch.tensor(root + np.array(offsets), dtype=torch.float32)
-    f = torch.randn(1, 1, model.cfg.d_model)
-    keys = model.encode_condition(cloud).root_keys
-    start = torch.ones(1, 1, dtype=torch.bool)
-    with torch.no_grad():
-        p = model.root_logits(f, keys)[0, 0].softmax(-1)
-        loss = model.root_loss(f, keys, start, levels, cloud)
-    torch.testing.assert_close(loss, -torch.log(p[0] + p[1]))
-    # no point inside: the nearest one is the target
-    far = cloud.clone()
-    far[0, :2, :3] += 0.5
-    keys = model.encode_condition(far).root_keys
-    with torch.no_grad():
-        p = model.root_logits(f, keys)[0, 0].softmax(-1)
-        loss = model.root_loss(f, keys, start, levels, far)
-    torch.testing.assert_close(loss, -torch.log(p[2]))
-
-
-def test_root_pointer_learns_where_the_roots_of_a_batch_are():
-    """Trained on one batch, the pointer's pick at SOS and every MOS lies within
-    ROOT_RADIUS of the root that follows (or is the nearest cloud point to it)."""
-    from model.network import ROOT_RADIUS
-
-    model = _pointer_model()
-    batch = collate(_samples(2, seed=3))
-    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
-    parts = []
-    for _ in range(200):
-        logits, loss = model(batch, W)
-        parts.append(float(logits["parts"]["root"]))
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    assert parts[-1] < parts[0] / 10, (parts[0], parts[-1])
-    model.eval()
-    c = model.encode_condition(batch.cloud)
-    tok = model.embed_tokens(batch.kind, batch.levels, glob=c.glob)
-    f = model.run_blocks(torch.cat([c.tokens, tok], dim=1))[:, c.tokens.shape[1] :]
-    hits, total = 0, 0
-    for b in range(2):
-        starts = torch.nonzero(
-            ((batch.kind[b, :-1] == SOS) | (batch.kind[b, :-1] == MOS))
-            & (batch.kind[b, 1:] == POINT)
-        )[:, 0]
-        pick = model.root_logits(f[b : b + 1, starts], c.root_keys[b : b + 1])[0].argmax(-1)
-        root = model.positions(batch.levels[b, starts + 1])
-        dist = torch.cdist(root, batch.cloud[b, :, :3])
-        chosen = dist[torch.arange(len(starts)), pick]
-        hits += int((chosen <= dist.min(-1).values.clamp(min=ROOT_RADIUS)).sum())
-        total += len(starts)
-    assert hits == total, (hits, total)

@@ -92,7 +92,7 @@ def test_true_hairstyles_pass_every_rule_unchanged(built):
         levels.append(lv)
         seqs.append(build_sequence(lv, h.card_length, tok))
     inputs = [find_cloud(clouds, h.ident.hairstyle_id)[:, :3] for h in truths]
-    cfg = SampleConfig(temperature=0.0, surface_stop=True, eos_coverage=0.95)  # every rule on
+    cfg = SampleConfig(temperature=0.0)  # every rule on, the defaults
     assert cfg.mos and cfg.spline_stop and cfg.root_check and cfg.length_norm
     out = generate(Oracle(seqs, tok), torch.zeros(len(truths), 1, 6), cfg, input_points=inputs)
     for h, lv, seq, g in zip(truths, levels, seqs, out, strict=True):
@@ -104,7 +104,6 @@ def test_true_hairstyles_pass_every_rule_unchanged(built):
             "root_fixed": 0,
             "hard_stop": 0,
             "eos_ignored": 0,
-            "surface_stop": 0,
         }, h.ident.source
         np.testing.assert_array_equal(g.card_length, h.card_length)
         want = decode_points(lv, tok)

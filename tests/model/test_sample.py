@@ -18,10 +18,10 @@ from model.tokenizer import TokenizerConfig, discretize
 TOK = TokenizerConfig()
 
 
-@pytest.mark.parametrize("option", [{}, {"local_neighbours": 8}, {"root_pointer": True}])
-def test_cached_equals_uncached_at_temperature_zero(option):
+@pytest.mark.parametrize("local_neighbours", [0, 8])
+def test_cached_equals_uncached_at_temperature_zero(local_neighbours):
     torch.manual_seed(0)
-    model_cfg = dataclasses.replace(tiny().model, **option)
+    model_cfg = dataclasses.replace(tiny().model, local_neighbours=local_neighbours)
     model = HairTransformer(model_cfg).eval()
     cloud = torch.randn(2, 64, 6)
     cfg = SampleConfig(temperature=0.0, max_tokens=40, root_check=False)
@@ -30,26 +30,6 @@ def test_cached_equals_uncached_at_temperature_zero(option):
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x.card_length, y.card_length)
         np.testing.assert_array_equal(x.points, y.points)
-
-
-def test_root_pointer_keeps_every_root_near_the_cloud_point_it_picks():
-    torch.manual_seed(0)
-    model = HairTransformer(dataclasses.replace(tiny().model, root_pointer=True)).eval()
-    cloud = torch.rand(2, 64, 6) * 0.6 - 0.3
-    # an MOS after every point: each point starts a card
-    cfg = SampleConfig(temperature=0.0, max_tokens=60, mos_threshold=0.0, eos_threshold=1.0)
-    # the widest level of x, y and z: a level's centre is within half of it of any value
-    step = max(
-        float(np.max(np.diff(pw.edges) / np.array(pw.levels)))
-        for pw in (TOK.attribute(a) for a in "xyz")
-    )
-    for pointer, near in ((True, True), (False, False)):
-        out = generate(model, cloud, dataclasses.replace(cfg, root_pointer=pointer))
-        for g, c in zip(out, cloud, strict=True):
-            assert len(g.card_length) > 20 and (g.card_length == 1).all()
-            # the largest per-axis offset from each root to its nearest cloud point
-            box = np.abs(g.points[:, None] - c[None, :, :3].numpy()).max(-1).min(-1)
-            assert (box <= cfg.root_window + step / 2).all() == near, box.max()
 
 
 class Scripted(HairTransformer):
@@ -124,33 +104,6 @@ def test_spline_rule_ends_a_card_at_a_jump():
     without = _run(model, dataclasses.replace(BASE, max_tokens=20))
     assert with_rule.card_length[0] == 9 and with_rule.events["spline_stop"] >= 1
     assert without.card_length[0] == 19
-
-
-def test_surface_rule_ends_a_card_where_the_cloud_ends():
-    # the cloud: the line's first 10 points; the card goes on down past them
-    cloud = [np.array([_line(t) for t in range(1, 11)])]
-    rule = dataclasses.replace(BASE, surface_stop=True, max_tokens=30)
-    g = _run(Scripted(path=_line), rule, points=cloud)
-    # 0.004 per step: points 0-20 lie within 0.04 of the cloud, whose end is point 10
-    assert g.card_length[0] == 21 and g.events["surface_stop"] >= 1
-    assert (
-        _run(
-            Scripted(path=_line), dataclasses.replace(rule, surface_stop=False), cloud
-        ).card_length[0]
-        == 29
-    )
-
-
-def test_eos_waits_until_the_cloud_is_covered():
-    cloud = [np.array([_line(t) for t in range(30)])]  # 0.004 apart
-    gate = dataclasses.replace(BASE, eos_after_cards=0, eos_coverage=0.9, max_tokens=60)
-    g = _run(Scripted(path=_line, eos_from=1), gate, points=cloud)
-    # each point covers the cloud points within 0.02 (5 either side): 90% of 30 is
-    # covered once point 21 is drawn
-    assert g.ended == "eos" and 20 <= g.card_length[0] <= 24, g.card_length
-    assert g.events["eos_ignored"] > 0
-    plain = dataclasses.replace(gate, eos_coverage=0.0)
-    assert _run(Scripted(path=_line, eos_from=1), plain, cloud).card_length.tolist() == [1]
 
 
 def test_eos_only_after_ten_cards():
