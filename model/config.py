@@ -94,6 +94,9 @@ class TrainConfig:
     eos_pos_weight: float = 2000.0
     #: the learning rate decays to this fraction of ``lr`` (cosine)
     min_lr_ratio: float = 0.1
+    #: the weights validated and saved are an exponential moving average of the trained
+    #: ones with this decay per step (0: the trained weights)
+    ema_decay: float = 0.0
     eval_batches: int = 4
     seed: int = 0
     #: hairstyles held in memory for length bucketing

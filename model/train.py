@@ -161,6 +161,15 @@ def train(
         opt_state = checkpoint.optimizer_path(resume)
         if opt_state.exists():
             opt.load_state_dict(torch.load(opt_state, map_location=device)["optimizer"])
+    # the weights validated and saved: an exponential moving average of the trained ones
+    # (``ema_decay``), else the trained ones themselves. A resumed run starts both from
+    # the checkpoint's weights
+    ema = None
+    if cfg.ema_decay:
+        ema = torch.optim.swa_utils.AveragedModel(
+            model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.ema_decay)
+        )
+    kept = model if ema is None else ema.module
     ddp = model
     if world > 1:
         ddp = torch.nn.parallel.DistributedDataParallel(
@@ -220,6 +229,8 @@ def train(
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip))
         opt.step()
         opt.zero_grad(set_to_none=True)
+        if ema is not None:
+            ema.update_parameters(model)
         rate = tokens / (time.perf_counter() - t0)
         bar.set_postfix(loss=f"{loss_acc:.3f}", tok_s=f"{rate:.0f}")
         row = {
@@ -234,7 +245,7 @@ def train(
         }
         last = step + 1 == n_steps or (budget is not None and row["seconds"] >= budget)
         if val and ((step + 1) % cfg.eval_every == 0 or last or step == start):
-            row.update({f"val_{k}": v for k, v in evaluate_loss(model, val, cfg, device).items()})
+            row.update({f"val_{k}": v for k, v in evaluate_loss(kept, val, cfg, device).items()})
         history.append(row)
         if live is not None:
             for k, v in row.items():
@@ -244,7 +255,7 @@ def train(
                     )
             live.next_step()
         if rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or last):
-            checkpoint.save(model_path(out), model, cfg, step=step + 1, optimizer=opt)
+            checkpoint.save(model_path(out), kept, cfg, step=step + 1, optimizer=opt)
         if last:
             break
     if rank == 0 and history:
@@ -255,7 +266,7 @@ def train(
             "train_ce": history[-1]["train_ce"],
             "tokens_per_s": history[-1]["tokens_per_s"],
             "seconds": history[-1]["seconds"],
-            "parameters": parameter_count(model),
+            "parameters": parameter_count(kept),
         }
         if vals:
             metrics.update(
