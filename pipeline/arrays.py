@@ -18,10 +18,49 @@ import numpy as np
 EPS = 1e-12
 
 
+def sort_by_key(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``order = np.argsort(keys, kind="stable")`` and ``keys[order]`` for 1-D integer keys.
+
+    Non-negative keys small enough to share an int64 with their index (key << b | i, b
+    the bits of the largest index) are put in order by one plain sort of those packed
+    values: numpy's vectorized sort of int64 is several times faster than any of its
+    argsorts, and equal keys come out by index, as a stable argsort has them. Other keys
+    take the stable argsort.
+
+    Returns
+    -------
+    order : (n,) int64
+    sorted_keys : (n,) int64
+    """
+    keys = np.asarray(keys, dtype=np.int64).ravel()
+    n = len(keys)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), keys
+    b = max(int(n - 1).bit_length(), 1)
+    lo, hi = int(keys.min()), int(keys.max())
+    if lo >= 0 and hi < 1 << (63 - b):
+        packed = np.sort((keys << b) | np.arange(n))
+        return packed & ((1 << b) - 1), packed >> b
+    order = np.argsort(keys, kind="stable")
+    return order, keys[order]
+
+
+def run_starts(sorted_keys: np.ndarray) -> np.ndarray:
+    """Index of the first element of each run of equal values in a sorted array."""
+    if len(sorted_keys) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(np.concatenate(([True], sorted_keys[1:] != sorted_keys[:-1])))
+
+
+def run_ids(new: np.ndarray) -> np.ndarray:
+    """``np.cumsum(new) - 1`` for a boolean "a run starts here" mask, (n,) int64 (numpy's
+    cumulative sum of booleans is slower than of integers)."""
+    return np.cumsum(new.view(np.int8), dtype=np.int64) - 1
+
+
 def factorize(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(keys, return_inverse=True)`` for 1-D integer keys, by one unstable sort
-    (several times faster than the stable one ``np.unique`` uses; equal keys are
-    interchangeable, so the result is the same).
+    """``np.unique(keys, return_inverse=True)`` for 1-D integer keys, by one sort
+    (:func:`sort_by_key`; equal keys are interchangeable, so the result is the same).
 
     Returns
     -------
@@ -29,12 +68,11 @@ def factorize(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     inverse : (n,) int64, ``uniq[inverse] == keys``
     """
     keys = np.asarray(keys).ravel()
-    order = np.argsort(keys)
-    ks = keys[order]
-    new = np.r_[True, ks[1:] != ks[:-1]] if len(ks) else np.zeros(0, dtype=bool)
+    order, ks = sort_by_key(keys)
+    new = np.concatenate(([True], ks[1:] != ks[:-1])) if len(ks) else np.zeros(0, dtype=bool)
     inverse = np.empty(len(keys), dtype=np.int64)
-    inverse[order] = np.cumsum(new) - 1
-    return ks[new], inverse
+    inverse[order] = run_ids(new)
+    return ks[np.flatnonzero(new)], inverse
 
 
 def stable_order(labels: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import connected_components
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import rank_by_first
+from pipeline.arrays import rank_by_first, run_ids, run_starts, sort_by_key
 from pipeline.params import MergeParams
 from pipeline.records import HairMesh, Rejected, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -59,6 +59,10 @@ SWEEP_AXIS = np.array([0.5773, 0.6109, 0.5420]) / np.linalg.norm([0.5773, 0.6109
 MAX_SWEEP = 8
 
 
+#: bits of the vertex hash kept for the sort (the rest of an int64 holds the index)
+HASH_BITS = 40
+
+
 class DensePile(ValueError):
     """More distinct vertices within one tolerance cell than any real mesh has."""
 
@@ -74,22 +78,24 @@ def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = len(vertices)
     if n == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    bits = np.ascontiguousarray(vertices, dtype=np.float64).view(np.uint64).reshape(n, 3)
-    h = (bits * _MIX).sum(axis=1)  # wraps modulo 2^64: a hash of the 24 bytes
-    # an unstable sort (several times faster than a stable one): which member of a run of
-    # equal vertices comes first in it does not matter, the run's least index is its head
-    order = np.argsort(h)
-    hs, vs = h[order], bits[order]
-    # a new group wherever the hash or the bits change (equal hashes of other bits: rare,
-    # and then simply two groups, which the near-pair step joins: they are 0 apart)
-    new = np.r_[True, (hs[1:] != hs[:-1]) | (vs[1:] != vs[:-1]).any(axis=1)]
-    run = np.cumsum(new) - 1  # group of each sorted vertex, in hash order
-    heads = np.minimum.reduceat(order, np.flatnonzero(new))
+    # the coordinates' bits, one contiguous column each (row-wise work on (n, 3) is slow)
+    x, y, z = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T).view(np.uint64)
+    h = x * _MIX[0] + y * _MIX[1] + z * _MIX[2]  # wraps modulo 2^64: a hash of the 24 bytes
+    # the hash's top bits, small enough to sort packed with the index (sort_by_key): equal
+    # vertices end up in one run, led by their least index
+    order, _ = sort_by_key((h >> np.uint64(64 - HASH_BITS)).astype(np.int64))
+    xs, ys, zs = x[order], y[order], z[order]
+    # a new group wherever the bits change (equal hashes of other bits: rare, and then at
+    # worst one group in two pieces, which the near-pair step joins: they are 0 apart)
+    new = np.empty(n, dtype=bool)
+    new[0] = True
+    new[1:] = (xs[1:] != xs[:-1]) | (ys[1:] != ys[:-1]) | (zs[1:] != zs[:-1])
+    heads = order[np.flatnonzero(new)]  # each group's least index (the sort is stable)
     is_head = np.zeros(n, dtype=bool)
     is_head[heads] = True
-    rank = (np.cumsum(is_head) - 1)[heads]  # groups renumbered by first occurrence
+    rank = run_ids(is_head)[heads]  # groups renumbered by first occurrence
     group = np.empty(n, dtype=np.int64)
-    group[order] = rank[run]
+    group[order] = rank[run_ids(new)]
     return np.flatnonzero(is_head), group
 
 
@@ -205,32 +211,37 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
     faces : (m', 3) int64, in input order
     """
     f = np.asarray(faces, dtype=np.int64)
-    distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-    a, b, c = vertices[f[:, 0]], vertices[f[:, 1]], vertices[f[:, 2]]
-    u, v = b - a, c - a
-    # squared doubled area, component by component (row reductions are slow in numpy)
-    cx = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-    cy = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-    cz = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    area2 = cx * cx + cy * cy + cz * cz
-    f = f[distinct & (area2 > (2.0 * min_area) ** 2) & (area2 > 0)]
     if len(f) == 0:
-        return f
+        return f.reshape(0, 3)
+    # one contiguous array per corner and per coordinate: numpy's row-wise gathers and
+    # reductions on (m, 3) arrays are several times slower than 1-D ones
+    f0, f1, f2 = np.ascontiguousarray(f.T)
+    vx, vy, vz = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
+    ux, uy, uz = vx[f1] - vx[f0], vy[f1] - vy[f0], vz[f1] - vz[f0]
+    wx, wy, wz = vx[f2] - vx[f0], vy[f2] - vy[f0], vz[f2] - vz[f0]
+    # squared doubled area
+    cx = uy * wz - uz * wy
+    cy = uz * wx - ux * wz
+    cz = ux * wy - uy * wx
+    area2 = cx * cx + cy * cy + cz * cz
+    ok = (f0 != f1) & (f1 != f2) & (f0 != f2) & (area2 > (2.0 * min_area) ** 2) & (area2 > 0)
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return f[:0]
+    g0, g1, g2 = f0[idx], f1[idx], f2[idx]
     # the sorted vertex triple, elementwise (np.sort along rows of 3 is slow)
-    lo = np.minimum(np.minimum(f[:, 0], f[:, 1]), f[:, 2])
-    hi = np.maximum(np.maximum(f[:, 0], f[:, 1]), f[:, 2])
-    s = np.stack([lo, f.sum(axis=1) - lo - hi, hi], axis=1)
+    lo = np.minimum(np.minimum(g0, g1), g2)
+    hi = np.maximum(np.maximum(g0, g1), g2)
+    mid = g0 + g1 + g2 - lo - hi
     n = int(hi.max()) + 1
     if n < 2_000_000:  # n**3 fits in int64: one key per vertex set, a 1-D sort
-        key = (s[:, 0] * n + s[:, 1]) * n + s[:, 2]
+        key = (lo * n + mid) * n + hi
     else:  # factorize the pairs first, so that the key still fits
-        key = rank_by_first(s[:, 0] * n + s[:, 1]) * n + s[:, 2]
-    order = np.argsort(key)
-    ks = key[order]
-    run_start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    keep = np.zeros(len(f), dtype=bool)  # the first face of each vertex set, in input order
-    keep[np.minimum.reduceat(order, run_start)] = True
-    return f[keep]
+        key = rank_by_first(lo * n + mid) * n + hi
+    # a stable sort: the first face of each vertex set leads its run
+    order, ks = sort_by_key(key)
+    first = np.sort(order[run_starts(ks)])
+    return f[idx[first]]
 
 
 def merge_vertices(

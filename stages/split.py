@@ -13,7 +13,7 @@ from scipy.sparse.csgraph import connected_components
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import factorize, rank_by_first, stable_order
+from pipeline.arrays import rank_by_first, run_starts, sort_by_key, stable_order
 from pipeline.params import SplitParams
 from pipeline.records import Components, HairMesh, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -21,27 +21,12 @@ from pipeline.runner import StageSpec, run_stage
 STAGE = "split"
 
 
-def face_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unique undirected edges and, for each face, the ids of its three edges.
-
-    Returns
-    -------
-    edges : (e, 2) int64, sorted pairs
-    face_edge : (m, 3) int64
-    """
-    f = np.asarray(faces, dtype=np.int64)
-    pairs = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # (3m, 2): edges 01, 12, 20 of each face
-    lo = np.minimum(pairs[:, 0], pairs[:, 1])  # elementwise: a row reduce is slow
-    hi = np.maximum(pairs[:, 0], pairs[:, 1])
-    base = int(f.max()) + 1 if f.size else 1
-    # one int64 key per undirected edge: 1-D unique is much faster than unique(axis=0)
-    keys, inverse = factorize(lo * base + hi)
-    edges = np.stack([keys // base, keys % base], axis=1)
-    return edges, inverse.reshape(-1, 3)
-
-
 def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """Component of each face (faces joined through shared edges) and watertightness.
+
+    One sort of the 3m half-edge keys serves both: faces next to each other in a run of
+    one undirected edge are joined, and an edge whose run is not two long is not
+    watertight.
 
     Returns
     -------
@@ -51,23 +36,27 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     m = len(faces)
     if m == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
-    edges, face_edge = face_edges(faces)
-    e = len(edges)
-    # bipartite face-edge graph: nodes 0..m-1 are faces, m..m+e-1 edges
-    # straight into CSR (row f holds face f's three edges; edge rows are empty): no COO
-    # conversion sort; connected_components reads it as undirected
-    indptr = np.r_[np.arange(0, 3 * m + 1, 3), np.full(e, 3 * m)]
-    graph = sp.csr_matrix(
-        (np.ones(3 * m, dtype=np.int8), m + face_edge.ravel(), indptr), shape=(m + e, m + e)
+    f0, f1, f2 = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).T)
+    base = max(int(n_vertices), int(max(f0.max(), f1.max(), f2.max())) + 1)
+    # one int64 key per undirected edge, edges 01, 12, 20 of every face in turn: half
+    # edge h belongs to face h % m
+    keys = np.concatenate(
+        [np.minimum(a, b) * base + np.maximum(a, b) for a, b in ((f0, f1), (f1, f2), (f2, f0))]
+    )
+    order, ks = sort_by_key(keys)
+    same = np.flatnonzero(ks[1:] == ks[:-1])  # half edge i and i + 1 of the order share an edge
+    face = order % m
+    graph = sp.coo_matrix(
+        (np.ones(len(same), dtype=np.int8), (face[same], face[same + 1])), shape=(m, m)
     )
     _, labels = connected_components(graph, directed=False)
-    comp = rank_by_first(labels[:m])
+    comp = rank_by_first(labels)
     n_comp = int(comp.max()) + 1
     # watertight: every edge used by exactly two faces (all of them in the same component)
-    uses = np.bincount(face_edge.ravel(), minlength=e)
-    edge_comp = np.empty(e, dtype=np.int64)
-    edge_comp[face_edge.ravel()] = np.repeat(comp, 3)
-    bad = np.bincount(edge_comp[uses != 2], minlength=n_comp)
+    starts = run_starts(ks)
+    uses = np.diff(np.append(starts, len(ks)))
+    bad_half = np.repeat(uses != 2, uses)  # per half edge, in sorted order
+    bad = np.bincount(comp[face[bad_half]], minlength=n_comp)
     return comp, bad == 0
 
 
@@ -76,14 +65,32 @@ def split_components(mesh: HairMesh, p: SplitParams | None = None) -> Components
     order = stable_order(comp)
     faces, comp = mesh.faces[order], comp[order]
     n = len(mesh.vertices)
-    # one vertex copy per (component, vertex)
-    keys = comp[:, None] * n + faces
-    uniq, inverse = factorize(keys)
-    origin = uniq % n
+    # one vertex copy per (component, vertex), ordered by component, then vertex: each
+    # used vertex with the component that last wrote it, plus the few (component,
+    # vertex) pairs of vertices that several components share (one tip of a tuft)
+    corners = faces.ravel()
+    comp3 = np.repeat(comp, 3)
+    owner = np.zeros(n, dtype=np.int64)
+    owner[corners] = comp3
+    used = np.zeros(n, dtype=bool)
+    used[corners] = True
+    used_v = np.flatnonzero(used)
+    other = np.flatnonzero(owner[corners] != comp3)  # corners in a second component
+    extra, extra_of = np.unique(comp3[other] * n + corners[other], return_inverse=True)
+    keys = np.concatenate([owner[used_v] * n + used_v, extra])  # all distinct
+    rank = np.empty(len(keys), dtype=np.int64)
+    rank[sort_by_key(keys)[0]] = np.arange(len(keys))
+    new_id = np.zeros(n, dtype=np.int64)
+    new_id[used_v] = rank[: len(used_v)]
+    new_corners = new_id[corners]
+    new_corners[other] = rank[len(used_v) + extra_of.ravel()]
+    new_faces = new_corners.reshape(-1, 3)
+    origin = np.empty(len(keys), dtype=np.int64)
+    origin[rank] = keys % n
     out = Components(
         ident=mesh.ident,
         vertices=mesh.vertices[origin],
-        faces=inverse.reshape(-1, 3),
+        faces=new_faces,
         vertex_origin=origin,
         face_component=comp,
         component_watertight=watertight,

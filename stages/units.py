@@ -136,13 +136,7 @@ def analyze_cards(
     vcomp = np.zeros(n, dtype=np.int64)
     vcomp[faces.ravel()] = np.repeat(face_component, 3)
     degree = np.bincount(faces.ravel(), minlength=n)
-    # the symmetric adjacency straight into CSR (rows by one unstable sort; a COO
-    # conversion would sort and sum duplicates, which a breadth-first walk does not need)
-    src = np.concatenate([half[:, 0], half[:, 1]])
-    dst = np.concatenate([half[:, 1], half[:, 0]])
-    by_src = np.argsort(src)
-    indptr = np.r_[0, np.cumsum(np.bincount(src, minlength=n))]
-    adj = sp.csr_matrix((np.ones(len(src)), dst[by_src], indptr), shape=(n, n))
+    adj = _adjacency(half, n)  # directed; the walk reads it as undirected
     edges = half
 
     # end regions: components of the subgraph of vertices whose degree is not 6
@@ -193,7 +187,9 @@ def analyze_cards(
     b_apex_comp[reg_comp[(reg_rank == 1) & reg_apex]] = True
     # sources: the apex of an apex end, else the whole end ring
     source = region_a & np.where(a_apex_comp[vcomp], is_apex, True)
-    dist = dijkstra(adj, indices=np.nonzero(source)[0], unweighted=True, min_only=True)
+    dist = dijkstra(
+        adj, directed=False, indices=np.nonzero(source)[0], unweighted=True, min_only=True
+    )
     layer = np.where(np.isfinite(dist), dist, -1).astype(np.int64)
 
     # ring bookkeeping per (component, layer), ragged: component c's layers occupy
@@ -266,6 +262,20 @@ def analyze_cards(
 
     valid = cause == 0
     return _measure(vertices, vcomp, layer, valid, k, is_apex, cause)
+
+
+def _adjacency(half: np.ndarray, n: int) -> sp.csr_matrix:
+    """The half-edges as an (n, n) CSR matrix, straight into CSR: rows by one sort of
+    ``src << 32 | dst`` (a COO conversion would also sort each row and sum duplicates,
+    which a breadth-first walk does not need)."""
+    src, dst = half[:, 0], half[:, 1]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    if n < 2**31:
+        indices = np.sort((src << 32) | dst) & 0xFFFFFFFF
+    else:
+        indices = dst[np.argsort(src, kind="stable")]
+    return sp.csr_matrix((np.ones(len(src)), indices, indptr), shape=(n, n))
 
 
 def _empty_result(cause: np.ndarray) -> dict:
