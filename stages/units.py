@@ -24,6 +24,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 import schemas
 from pipeline import records as rec
+from pipeline.arrays import sort_by_key
 from pipeline.params import UnitsParams
 from pipeline.records import Cards, Components, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -54,19 +55,32 @@ def ring_measures(ring_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     centre, axis_a, axis_b : (r, 3) float64 each
     """
     r, k, _ = ring_pos.shape
-    centre = ring_pos.mean(axis=1)
+    corner = [ring_pos[:, i] for i in range(k)]  # (r, 3) each
+    # the mean, added in numpy's order for a reduction over a short axis
+    total = corner[0]
+    for c in corner[1:]:
+        total = total + c
+    centre = total / k
     if r == 0:
         z = np.zeros((0, 3))
         return centre, z, z
     if k == 4:
-        # the three ways to pair four vertices; the diagonals have the largest summed length
-        pairings = np.array([[0, 1, 2, 3], [0, 2, 1, 3], [0, 3, 1, 2]])  # (3, 4): (a0, b0, a1, b1)
-        vec0 = ring_pos[:, pairings[:, 1]] - ring_pos[:, pairings[:, 0]]  # (r, 3, 3)
-        vec1 = ring_pos[:, pairings[:, 3]] - ring_pos[:, pairings[:, 2]]
-        total = np.sqrt((vec0 * vec0).sum(-1)) + np.sqrt((vec1 * vec1).sum(-1))  # (r, 3)
-        best = np.argmax(total, axis=1)
-        rows = np.arange(r)
-        return centre, vec0[rows, best], vec1[rows, best]
+        # the three ways to pair four vertices (a0 b0 | a1 b1); the diagonals are the
+        # pairing with the largest summed length, the first such on ties
+        pairings = ((0, 1, 2, 3), (0, 2, 1, 3), (0, 3, 1, 2))
+        vec0 = [corner[b0] - corner[a0] for a0, b0, _, _ in pairings]
+        vec1 = [corner[b1] - corner[a1] for _, _, a1, b1 in pairings]
+        t0, t1, t2 = (
+            np.sqrt((u * u).sum(-1)) + np.sqrt((v * v).sum(-1))
+            for u, v in zip(vec0, vec1, strict=True)
+        )
+        first = ((t0 >= t1) & (t0 >= t2))[:, None]
+        second = (t1 >= t2)[:, None]
+
+        def pick(vs: list[np.ndarray]) -> np.ndarray:
+            return np.where(first, vs[0], np.where(second, vs[1], vs[2]))
+
+        return centre, pick(vec0), pick(vec1)
     if k == 3:
         edge = np.stack(  # edge i is opposite vertex i
             [
@@ -261,7 +275,7 @@ def analyze_cards(
     cause[todo & (n_rings < min_rings)] = CAUSE_CODE[CardCause.TOO_SHORT]
 
     valid = cause == 0
-    return _measure(vertices, vcomp, layer, valid, k, is_apex, cause)
+    return _measure(vertices, vcomp, layer, valid, k, is_apex, cause, offs, n_layers_c)
 
 
 def _adjacency(half: np.ndarray, n: int) -> sp.csr_matrix:
@@ -290,38 +304,38 @@ def _empty_result(cause: np.ndarray) -> dict:
     }
 
 
-def _measure(vertices, vcomp, layer, valid, k, is_apex, cause) -> dict:
-    """Ring centres and axes of the valid components, ordered by (component, layer)."""
+def _measure(vertices, vcomp, layer, valid, k, is_apex, cause, offs, n_layers) -> dict:
+    """Ring centres and axes of the valid components, ordered by (component, layer).
+
+    Each (component, layer) has its slot ``offs[component] + layer``; a valid card fills
+    every slot of its component with one ring or one apex, so the rows are written into
+    a table by slot and read back in slot order, without a sort of the rows.
+    """
     vsel = valid[vcomp] & (layer >= 0)
-    apex_v = np.nonzero(vsel & is_apex)[0]
-    ring_v = np.nonzero(vsel & ~is_apex)[0]
-    pts, ax_a, ax_b, comp_of, layer_of = [], [], [], [], []
+    slot = offs[vcomp] + layer
+    n_slots = int(n_layers.sum())
+    pts = np.zeros((n_slots, 3))
+    ax_a = np.zeros((n_slots, 3))
+    ax_b = np.zeros((n_slots, 3))
+    apex_v = np.flatnonzero(vsel & is_apex)
+    pts[slot[apex_v]] = vertices[apex_v]
+    ring_v = np.flatnonzero(vsel & ~is_apex)
     for kk in (3, 4):
         sel = ring_v[k[vcomp[ring_v]] == kk]
-        order = np.lexsort((sel, layer[sel], vcomp[sel]))
+        order, _ = sort_by_key(slot[sel])  # by slot, then vertex id
         rings = sel[order].reshape(-1, kk)  # (r, k) vertex ids, one ring per row
         centre, a, b = ring_measures(vertices[rings])
-        pts.append(centre)
-        ax_a.append(a)
-        ax_b.append(b)
-        comp_of.append(vcomp[rings[:, 0]])
-        layer_of.append(layer[rings[:, 0]])
-    pts.append(vertices[apex_v])
-    ax_a.append(np.zeros((len(apex_v), 3)))
-    ax_b.append(np.zeros((len(apex_v), 3)))
-    comp_of.append(vcomp[apex_v])
-    layer_of.append(layer[apex_v])
-    comp_all = np.concatenate(comp_of)
-    order = np.lexsort((np.concatenate(layer_of), comp_all))
-    valid_ids = np.nonzero(valid)[0]
-    lengths = np.bincount(comp_all, minlength=len(valid))[valid_ids]
+        rs = slot[rings[:, 0]]
+        pts[rs], ax_a[rs], ax_b[rs] = centre, a, b
+    valid_ids = np.flatnonzero(valid)
+    used = np.flatnonzero(np.repeat(valid, n_layers))
     return {
         "cause": cause,
-        "card_length": lengths.astype(np.int64),
+        "card_length": n_layers[valid_ids].astype(np.int64),
         "card_k": k[valid_ids].astype(np.int64),
-        "points": np.concatenate(pts)[order],
-        "axis_a": np.concatenate(ax_a)[order],
-        "axis_b": np.concatenate(ax_b)[order],
+        "points": pts[used],
+        "axis_a": ax_a[used],
+        "axis_b": ax_b[used],
     }
 
 
