@@ -234,10 +234,10 @@ def extract_document(
     cloud = [vertices]
     if source_kind != NormSource.HAIR:
         cloud += others + [joints]
-    pts = np.concatenate(cloud)
+    pts = np.concatenate(cloud).T.copy()  # (3, n): numpy reduces along rows far faster
     if not np.isfinite(pts).all():
         raise GltfError(Reason.INVALID_GEOMETRY, "NaN or Inf in node transforms or mesh bounds")
-    lo, hi = pts.min(0), pts.max(0)
+    lo, hi = pts.min(1), pts.max(1)
     extent = float((hi - lo).max())
     if extent <= 0:
         raise GltfError(Reason.INVALID_GEOMETRY, "the character has zero extent")

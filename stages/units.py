@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 import schemas
 from pipeline import records as rec
@@ -150,7 +150,6 @@ def analyze_cards(
     vcomp = np.zeros(n, dtype=np.int64)
     vcomp[faces.ravel()] = np.repeat(face_component, 3)
     degree = np.bincount(faces.ravel(), minlength=n)
-    adj = _adjacency(half, n)  # directed; the walk reads it as undirected
     edges = half
 
     # end regions: components of the subgraph of vertices whose degree is not 6
@@ -201,10 +200,7 @@ def analyze_cards(
     b_apex_comp[reg_comp[(reg_rank == 1) & reg_apex]] = True
     # sources: the apex of an apex end, else the whole end ring
     source = region_a & np.where(a_apex_comp[vcomp], is_apex, True)
-    dist = dijkstra(
-        adj, directed=False, indices=np.nonzero(source)[0], unweighted=True, min_only=True
-    )
-    layer = np.where(np.isfinite(dist), dist, -1).astype(np.int64)
+    layer = ring_layers(half, n, np.flatnonzero(source))
 
     # ring bookkeeping per (component, layer), ragged: component c's layers occupy
     # offs[c] .. offs[c] + n_layers[c] - 1, so the work is linear in the vertices however
@@ -278,18 +274,52 @@ def analyze_cards(
     return _measure(vertices, vcomp, layer, valid, k, is_apex, cause, offs, n_layers_c)
 
 
-def _adjacency(half: np.ndarray, n: int) -> sp.csr_matrix:
-    """The half-edges as an (n, n) CSR matrix, straight into CSR: rows by one sort of
-    ``src << 32 | dst`` (a COO conversion would also sort each row and sum duplicates,
-    which a breadth-first walk does not need)."""
-    src, dst = half[:, 0], half[:, 1]
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+def ring_layers(half: np.ndarray, n: int, sources: np.ndarray) -> np.ndarray:
+    """Hops from the nearest source over the undirected edges, -1 where none reaches:
+    one breadth-first walk from all sources at once.
+
+    The walk starts at an added vertex n joined to every source, straight into CSR
+    (rows by one sort of ``src << 32 | dst``; a COO conversion would also sort each row
+    and sum duplicates, which a walk does not need). scipy's walk gives the visiting
+    order and each vertex's predecessor; the hop counts then follow by pointer jumping,
+    log2 of the deepest hop count rounds of two gathers, instead of a Dijkstra walk with
+    its heap.
+
+    Parameters
+    ----------
+    half : (h, 2) int64
+        Directed edges; the walk reads them both ways.
+    n : int
+        Vertices.
+    sources : (s,) int64
+
+    Returns
+    -------
+    layer : (n,) int64
+    """
+    src = np.concatenate([half[:, 0], np.full(len(sources), n)])
+    dst = np.concatenate([half[:, 1], sources])
+    indptr = np.zeros(n + 2, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n + 1), out=indptr[1:])
     if n < 2**31:
         indices = np.sort((src << 32) | dst) & 0xFFFFFFFF
     else:
         indices = dst[np.argsort(src, kind="stable")]
-    return sp.csr_matrix((np.ones(len(src)), indices, indptr), shape=(n, n))
+    graph = sp.csr_matrix((np.ones(len(src)), indices, indptr), shape=(n + 1, n + 1))
+    order, pred = breadth_first_order(graph, n, directed=False, return_predecessors=True)
+    # hops[v] counts the steps from v up to up[v]; jumping doubles them until every
+    # vertex points at the root n (unreached vertices point there from the start)
+    up = np.where(pred >= 0, pred, n)
+    hops = np.zeros(n + 1, dtype=np.int64)
+    hops[order[1:]] = 1
+    while True:
+        hops += hops[up]
+        up = up[up]
+        if (up == n).all():
+            break
+    reached = np.zeros(n + 1, dtype=bool)
+    reached[order] = True
+    return np.where(reached, hops - 1, -1)[:n]
 
 
 def _empty_result(cause: np.ndarray) -> dict:
