@@ -146,17 +146,19 @@ def analyze_cards(
     # Half-edges straight from the faces, no edge de-duplication: on a watertight
     # component every edge lies in exactly two faces, so a vertex's degree equals its
     # number of faces and duplicate entries do not change graph connectivity.
-    half = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # (3m, 2)
+    # As two 1-D columns (numpy's row-wise work on (h, 2) arrays is slow): half-edge i
+    # runs src[i] -> dst[i], edges 01, 12, 20 of every face in turn.
+    f0, f1, f2 = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).T)
+    src, dst = np.concatenate([f0, f1, f2]), np.concatenate([f1, f2, f0])
     vcomp = np.zeros(n, dtype=np.int64)
     vcomp[faces.ravel()] = np.repeat(face_component, 3)
-    degree = np.bincount(faces.ravel(), minlength=n)
-    edges = half
+    degree = np.bincount(src, minlength=n)
 
     # end regions: components of the subgraph of vertices whose degree is not 6
     is_end = degree != INTERIOR_DEGREE
-    end_edges = edges[is_end[edges[:, 0]] & is_end[edges[:, 1]]]
+    end_edges = np.flatnonzero(is_end[src] & is_end[dst])
     end_graph = sp.coo_matrix(
-        (np.ones(len(end_edges)), (end_edges[:, 0], end_edges[:, 1])), shape=(n, n)
+        (np.ones(len(end_edges)), (src[end_edges], dst[end_edges])), shape=(n, n)
     )
     _, region = connected_components(end_graph, directed=False)
     region = np.where(is_end, region, -1)
@@ -184,8 +186,12 @@ def analyze_cards(
     vreg = np.full(n, -1, dtype=np.int64)
     vreg[ends] = np.searchsorted(reg_ids, region[ends])
     # apex vertex: adjacent to every other vertex of its region and to nothing else
-    same_region = (vreg[edges[:, 0]] >= 0) & (vreg[edges[:, 0]] == vreg[edges[:, 1]])
-    in_deg = np.bincount(edges[same_region].ravel(), minlength=n) // 2  # each edge twice
+    vreg_src = vreg[src]
+    same_region = np.flatnonzero((vreg_src >= 0) & (vreg_src == vreg[dst]))
+    # each edge twice
+    in_deg = (
+        np.bincount(src[same_region], minlength=n) + np.bincount(dst[same_region], minlength=n)
+    ) // 2
     is_apex = (
         is_end & (in_deg == degree) & (degree == reg_size[np.maximum(vreg, 0)] - 1) & (degree >= 2)
     )
@@ -200,7 +206,7 @@ def analyze_cards(
     b_apex_comp[reg_comp[(reg_rank == 1) & reg_apex]] = True
     # sources: the apex of an apex end, else the whole end ring
     source = region_a & np.where(a_apex_comp[vcomp], is_apex, True)
-    layer = ring_layers(half, n, np.flatnonzero(source))
+    layer = ring_layers(src, dst, n, np.flatnonzero(source))
 
     # ring bookkeeping per (component, layer), ragged: component c's layers occupy
     # offs[c] .. offs[c] + n_layers[c] - 1, so the work is linear in the vertices however
@@ -274,7 +280,7 @@ def analyze_cards(
     return _measure(vertices, vcomp, layer, valid, k, is_apex, cause, offs, n_layers_c)
 
 
-def ring_layers(half: np.ndarray, n: int, sources: np.ndarray) -> np.ndarray:
+def ring_layers(src: np.ndarray, dst: np.ndarray, n: int, sources: np.ndarray) -> np.ndarray:
     """Hops from the nearest source over the undirected edges, -1 where none reaches:
     one breadth-first walk from all sources at once.
 
@@ -287,8 +293,8 @@ def ring_layers(half: np.ndarray, n: int, sources: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    half : (h, 2) int64
-        Directed edges; the walk reads them both ways.
+    src, dst : (h,) int64
+        Directed edges src -> dst; the walk reads them both ways.
     n : int
         Vertices.
     sources : (s,) int64
@@ -297,8 +303,8 @@ def ring_layers(half: np.ndarray, n: int, sources: np.ndarray) -> np.ndarray:
     -------
     layer : (n,) int64
     """
-    src = np.concatenate([half[:, 0], np.full(len(sources), n)])
-    dst = np.concatenate([half[:, 1], sources])
+    src = np.concatenate([src, np.full(len(sources), n)])
+    dst = np.concatenate([dst, sources])
     indptr = np.zeros(n + 2, dtype=np.int64)
     np.cumsum(np.bincount(src, minlength=n + 1), out=indptr[1:])
     if n < 2**31:
