@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import connected_components
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import rank_by_first, run_ids, run_starts, sort_by_key
+from pipeline.arrays import first_indices, rank_by_first, run_ids, run_starts, sort_by_key
 from pipeline.params import MergeParams
 from pipeline.records import HairMesh, Rejected, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -197,9 +197,15 @@ def cluster_vertices(
     pairs = near_pairs(distinct, tolerance, max_cell_vertices=max_cell_vertices)
     if len(pairs) == 0:
         return group  # already numbered by first occurrence
-    g = len(distinct)
-    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(g, g))
-    _, labels = connected_components(graph, directed=False)
+    # clusters among the few points that have a near pair (a graph on all points would
+    # cost as much again as the rest of the weld); every other point is its own cluster
+    labels = np.arange(len(distinct))
+    involved, pair_ids = np.unique(pairs, return_inverse=True)
+    k = len(involved)
+    pair_ids = pair_ids.reshape(-1, 2)
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pair_ids[:, 0], pair_ids[:, 1])), shape=(k, k))
+    _, sub = connected_components(graph, directed=False)
+    labels[involved] = involved[first_indices(sub)][sub]  # a cluster's least point names it
     return rank_by_first(labels[group])  # the output order follows the input order
 
 

@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import sort_by_key
+from pipeline.arrays import first_indices, sort_by_key
 from pipeline.params import UnitsParams
 from pipeline.records import Cards, Components, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -156,16 +156,20 @@ def analyze_cards(
 
     # end regions: components of the subgraph of vertices whose degree is not 6
     is_end = degree != INTERIOR_DEGREE
+    # (a graph over the end vertices only: they are a few per card)
+    ends = np.flatnonzero(is_end)
+    end_id = np.full(n, -1, dtype=np.int64)
+    end_id[ends] = np.arange(len(ends))
     end_edges = np.flatnonzero(is_end[src] & is_end[dst])
     end_graph = sp.coo_matrix(
-        (np.ones(len(end_edges)), (src[end_edges], dst[end_edges])), shape=(n, n)
+        (np.ones(len(end_edges)), (end_id[src[end_edges]], end_id[dst[end_edges]])),
+        shape=(len(ends), len(ends)),
     )
-    _, region = connected_components(end_graph, directed=False)
-    region = np.where(is_end, region, -1)
-    ends = np.nonzero(is_end)[0]
-    reg_ids, reg_first = np.unique(region[ends], return_index=True)
+    # regions numbered by their first vertex (scipy labels in order of the least node)
+    end_region = connected_components(end_graph, directed=False)[1].astype(np.int64)
+    reg_first = first_indices(end_region)  # index into ends of each region's first vertex
+    reg_size = np.bincount(end_region)
     reg_comp = vcomp[ends[reg_first]]  # component of each region
-    reg_size = np.bincount(np.searchsorted(reg_ids, region[ends]), minlength=len(reg_ids))
     n_regions = np.bincount(reg_comp, minlength=c)
     todo = cause == 0
     # a tube of one or two rings has no interior (degree 6) vertex at all
@@ -179,12 +183,12 @@ def analyze_cards(
 
     # region A: the component's first region (by first vertex), region B the other
     reg_order = np.lexsort((ends[reg_first], reg_comp))
-    reg_rank = np.zeros(len(reg_ids), dtype=np.int64)  # 0 for A, 1 for B
+    reg_rank = np.zeros(len(reg_size), dtype=np.int64)  # 0 for A, 1 for B
     sorted_comp = reg_comp[reg_order]
     is_second = np.r_[False, sorted_comp[1:] == sorted_comp[:-1]]
     reg_rank[reg_order] = is_second
     vreg = np.full(n, -1, dtype=np.int64)
-    vreg[ends] = np.searchsorted(reg_ids, region[ends])
+    vreg[ends] = end_region
     # apex vertex: adjacent to every other vertex of its region and to nothing else
     vreg_src = vreg[src]
     same_region = np.flatnonzero((vreg_src >= 0) & (vreg_src == vreg[dst]))
@@ -195,7 +199,7 @@ def analyze_cards(
     is_apex = (
         is_end & (in_deg == degree) & (degree == reg_size[np.maximum(vreg, 0)] - 1) & (degree >= 2)
     )
-    reg_apex = np.zeros(len(reg_ids), dtype=bool)
+    reg_apex = np.zeros(len(reg_size), dtype=bool)
     reg_apex[vreg[is_apex]] = True
 
     vcand = cand[vcomp]
