@@ -160,5 +160,23 @@ def card_offsets(lengths: np.ndarray) -> np.ndarray:
 
 def normalize(v: np.ndarray) -> np.ndarray:
     """Unit vectors along the last axis; vectors shorter than ``EPS`` become zero."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    v = np.asarray(v)
+    if v.ndim == 2 and v.shape[1] == 3:  # the usual case, on columns: the same values
+        x, y, z = v[:, 0], v[:, 1], v[:, 2]
+        n = np.sqrt((x * x + y * y) + z * z)[:, None]
+    else:
+        n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.where(n > EPS, v / np.maximum(n, EPS), 0.0)
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (n, 3) vectors (b may be one (3,) vector), the same values by the
+    same products, without its generic axis handling (several times slower on rows)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out

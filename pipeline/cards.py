@@ -52,8 +52,15 @@ def ring_vertices(
     ht = (np.asarray(thickness, dtype=np.float64) / 2.0)[:, None]
     om, ps = fr.omega, fr.psi
     out = np.repeat(points[:, None, :], kmax, axis=1).astype(np.float64)
-    # diamonds
     dia = k == 4
+    if kmax == 4 and dia.all():  # standardized cards: diamonds only, without the masks
+        w_off, t_off = hw * om, ht * ps
+        out[:, 0] += w_off
+        out[:, 1] += t_off
+        out[:, 2] -= w_off
+        out[:, 3] -= t_off
+        return out
+    # diamonds
     out[dia, 0] += (hw * om)[dia]
     out[dia, 1] += (ht * ps)[dia]
     out[dia, 2] -= (hw * om)[dia]

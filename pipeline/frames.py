@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solveh_banded
 
-from pipeline.arrays import card_index, card_offsets, normalize
+from pipeline.arrays import card_index, card_offsets, cross3, normalize
 
 #: smoothness weight of the normal solve (paper, supplementary C)
 NORMAL_SMOOTHNESS = 1.0
@@ -71,11 +71,11 @@ def _first_normals(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     # sign: along the binormal of the first bend, so that it is geometric, not solver noise
     d1 = pts[:, 1] - pts[:, 0]
     d2 = pts[:, np.minimum(2, PCA_POINTS - 1)] - pts[:, 1]
-    turn = np.cross(d1, d2)
+    turn = cross3(d1, d2)
     sign = np.where(np.einsum("ci,ci->c", n1, turn) < 0, -1.0, 1.0)
     n1 = n1 * sign[:, None]
     # cards of one or two points: any direction perpendicular to the first segment
-    fallback = np.cross(normalize(d1), np.array([0.0, 1.0, 0.0]))
+    fallback = cross3(normalize(d1), np.array([0.0, 1.0, 0.0]))
     fallback = np.where(
         np.linalg.norm(fallback, axis=1, keepdims=True) > 1e-6,
         fallback,
@@ -172,5 +172,5 @@ def frames(points: np.ndarray, lengths: np.ndarray) -> Frames:
     """omega_i = n_i (solved normal), psi_i = n_i x tau_i, both unit length."""
     tau = tangents(points, lengths)
     n = solve_normals(points, lengths)
-    psi = normalize(np.cross(n, tau))
+    psi = normalize(cross3(n, tau))
     return Frames(tangent=tau, omega=n, psi=psi)

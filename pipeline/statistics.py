@@ -78,9 +78,11 @@ def summarize(values: dict, report_rows: list[dict] | None = None) -> dict:
     summary: dict = {"hairstyles": int(n), "splits": dict(sorted(values["_splits"].items()))}
     for key in (*POINT_ATTRS, "cards", "points", "card_points", "length"):
         v = values[key]
+        # all percentiles from one partition of the values (each alone would sort again)
+        pct = np.percentile(v, PERCENTILES) if len(v) else [None] * len(PERCENTILES)
         summary[key] = {
             "mean": float(v.mean()) if len(v) else None,
-            **{f"p{q}": float(np.percentile(v, q)) if len(v) else None for q in PERCENTILES},
+            **{f"p{q}": None if x is None else float(x) for q, x in zip(PERCENTILES, pct, strict=True)},
         }
     lengths = values["length"]
     summary["length_classes"] = {
