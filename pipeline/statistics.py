@@ -82,7 +82,10 @@ def summarize(values: dict, report_rows: list[dict] | None = None) -> dict:
         pct = np.percentile(v, PERCENTILES) if len(v) else [None] * len(PERCENTILES)
         summary[key] = {
             "mean": float(v.mean()) if len(v) else None,
-            **{f"p{q}": None if x is None else float(x) for q, x in zip(PERCENTILES, pct, strict=True)},
+            **{
+                f"p{q}": None if x is None else float(x)
+                for q, x in zip(PERCENTILES, pct, strict=True)
+            },
         }
     lengths = values["length"]
     summary["length_classes"] = {
