@@ -23,6 +23,42 @@ def seed_of(hairstyle_id: str, seed: int) -> int:
     return (int(hairstyle_id[1:9], 16) ^ seed) & 0x7FFFFFFF
 
 
+#: cells of the lookup table of :func:`lower_bound`, per value searched in
+CELLS_PER_VALUE = 2
+
+
+def lower_bound(sorted_values: np.ndarray, needles: np.ndarray) -> np.ndarray:
+    """``np.searchsorted(sorted_values, needles)`` (side "left": the first index whose
+    value is >= the needle) for non-negative needles up to the last value.
+
+    numpy searches each needle alone, a binary search with a cache miss and a mispredicted
+    branch per step. Here the values and the needles fall into ``CELLS_PER_VALUE *
+    len(sorted_values)`` equal cells over [0, last] by one monotone formula, so a needle's
+    answer lies among the values of its own cell (those of lower cells are smaller than
+    it, those of higher cells larger); a vectorized binary search, one gather per step for
+    all needles, finds it there: the same indices.
+    """
+    v = np.asarray(sorted_values, dtype=np.float64)
+    x = np.asarray(needles, dtype=np.float64)
+    if len(v) == 0 or len(x) == 0 or not v[-1] > 0:
+        return np.searchsorted(v, x)
+    cells = CELLS_PER_VALUE * len(v)
+    scale = cells / v[-1]
+
+    def cell_of(a: np.ndarray) -> np.ndarray:
+        return np.clip((a * scale).astype(np.int64), 0, cells - 1)
+
+    starts = np.zeros(cells + 1, dtype=np.int64)
+    np.cumsum(np.bincount(cell_of(v), minlength=cells), out=starts[1:])
+    cell = cell_of(x)
+    lo, hi = starts[cell], starts[cell + 1]
+    for _ in range(int((hi - lo).max()).bit_length()):  # each step halves every range
+        mid = (lo + hi) // 2
+        below = v[np.minimum(mid, len(v) - 1)] < x
+        lo, hi = np.where(below, mid + 1, lo), np.where(below, hi, mid)
+    return lo
+
+
 def sample_surface(
     vertices: np.ndarray, faces: np.ndarray, n: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -58,11 +94,10 @@ def sample_surface(
     weight_cum = np.cumsum(length / 2.0)
 
     rng = np.random.default_rng(seed)
-    face = np.searchsorted(weight_cum, rng.random(n) * weight_cum[-1])
+    face = lower_bound(weight_cum, rng.random(n) * weight_cum[-1])
     lengths = rng.random((n, 2))
-    fold = lengths[:, 0] + lengths[:, 1] > 1.0  # outside the triangle: fold it back in
-    lengths[fold] -= 1.0
-    l1, l2 = np.abs(lengths).T
+    fold = (lengths[:, 0] + lengths[:, 1] > 1.0)[:, None]  # outside the triangle: fold it in
+    l1, l2 = np.abs(np.where(fold, lengths - 1.0, lengths)).T
     points = np.empty((n, 3))
     for j, (c0, c1, c2) in enumerate(zip(*corner, strict=True)):
         o = c0[face]

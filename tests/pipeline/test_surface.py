@@ -4,7 +4,7 @@ import numpy as np
 import trimesh
 
 from pipeline.cards import build_mesh
-from pipeline.surface import sample_surface
+from pipeline.surface import lower_bound, sample_surface
 
 
 def _trimesh_samples(vertices, faces, n, seed):
@@ -30,3 +30,20 @@ def test_samples_equal_trimesh_to_the_bit():
             assert np.array_equal(a, b)
     normals = sample_surface(mesh.vertices, faces, 5000, 1)[1]
     assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)
+
+
+def test_lower_bound_is_searchsorted_left():
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 7, 300, 5000):
+        for _ in range(10):
+            w = rng.exponential(size=n)
+            w[rng.random(n) < 0.3] = 0.0  # runs of equal cumulative values (no-area faces)
+            w[rng.random(n) < 0.01] *= 1000.0  # and a few huge ones
+            cum = np.cumsum(w)
+            if cum[-1] == 0:
+                continue
+            x = rng.random(2000) * cum[-1]
+            x[:3] = 0.0
+            x[3:6] = cum[-1]
+            x[6:20] = cum[rng.integers(0, n, 14)]  # needles equal to values
+            assert np.array_equal(lower_bound(cum, x), np.searchsorted(cum, x))
