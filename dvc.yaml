@@ -100,6 +100,7 @@ stages:
   units:
     cmd: python -m stages.units
     deps:
+    - pipeline/arrays.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
