@@ -44,6 +44,8 @@ def lower_bound(sorted_values: np.ndarray, needles: np.ndarray) -> np.ndarray:
         return np.searchsorted(v, x)
     cells = CELLS_PER_VALUE * len(v)
     scale = cells / v[-1]
+    if not np.isfinite(scale):  # a last value near zero: no table
+        return np.searchsorted(v, x)
 
     def cell_of(a: np.ndarray) -> np.ndarray:
         return np.clip((a * scale).astype(np.int64), 0, cells - 1)
