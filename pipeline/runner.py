@@ -229,7 +229,10 @@ def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -
     for part, sources in late.items():
         _drop_sources(Path(part), sources, specs[-1].out_schema)
     claims.remove()
-    report = [r for part in rows for r in part] + duplicates
+    # a later file of a key that went on (it claimed first) and was rejected further down
+    # has a row of its own too: its duplicate row replaces it, one row per file
+    superseded = {r["source"] for r in duplicates}
+    report = [r for part in rows for r in part if r["source"] not in superseded] + duplicates
     write_report(report, out_dir)
     log.info(
         "%s: %d files, %d rejected, %d exact duplicates (%d found late)",

@@ -89,3 +89,30 @@ def test_copies_skip_the_chain_and_the_parts_do_not_depend_on_timing(
     ]
     assert kept == ["a_0.vrm", "a_1.vrm", "a_2.vrm"]
     assert all(r["n_cards_valid"] is None for r in report.values())  # never measured
+
+
+@pytest.mark.parametrize("order", ["sorted", "reversed"])
+def test_a_late_claimant_rejected_further_down_has_one_row(
+    copies, params, tmp_path, monkeypatch, order
+):
+    """A later copy that claims first goes on; when a later stage rejects it (here the
+    recall gate, which every file fails), its own row must give way to its duplicate row:
+    one report row per file, whichever order the tasks ran in."""
+    p = params.replace(
+        input={"dir": str(copies)}, extract={"partition_size": 2}, gates={"min_recall": 1.01}
+    )
+
+    def in_order(fn, tasks, **_):
+        tasks = list(tasks)
+        seq = tasks if order == "sorted" else tasks[::-1]
+        out = {id(t): fn(t) for t in seq}
+        return [out[id(t)] for t in tasks]
+
+    monkeypatch.setattr(runner, "map_tasks", in_order)
+    out = run_files(p, tmp_path / "out", chain())
+    rows = read_report(out)
+    sources = [r["source"] for r in rows]
+    assert sorted(sources) == sorted(f.name for f in copies.iterdir())  # one row each
+    for r in rows:
+        expected = Reason.LOW_RECALL if r["source"].startswith("a_") else Reason.DUPLICATE
+        assert r["reason"] == expected, r
