@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.arrays import factorize, first_indices, rank_by_first, stable_order
+from pipeline.arrays import (
+    cross3,
+    factorize,
+    first_indices,
+    normalize,
+    rank_by_first,
+    sort_by_key,
+    stable_order,
+)
 
 
 def _reference_rank(labels: np.ndarray) -> np.ndarray:
@@ -43,3 +51,33 @@ def test_stable_order_and_first_indices():
         assert (stable_order(labels) == np.argsort(labels, kind="stable")).all()
     labels = np.array([2, 0, 2, 3, 0])
     assert first_indices(labels).tolist() == [1, 5, 0, 3]  # label 1 absent: n
+
+
+@pytest.mark.parametrize("span", [1, 7, 2**20, 2**45, 2**62])
+def test_sort_by_key_is_a_stable_argsort(span):
+    """Packed sorts for keys that fit beside their index, the stable argsort otherwise
+    (huge and negative keys): the same order and sorted keys either way."""
+    rng = np.random.default_rng(span % 997)
+    for n in (0, 1, 2, 50, 3000):
+        keys = rng.integers(0, span, n)
+        if n and span > 2**40:
+            keys[0] = -1  # a negative key: the fallback
+        order, ks = sort_by_key(keys)
+        ref = np.argsort(keys, kind="stable")
+        assert np.array_equal(order, ref)
+        assert np.array_equal(ks, keys[ref])
+
+
+def test_cross3_and_normalize_give_numpys_values():
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(500, 3)), rng.normal(size=(500, 3))
+    a[:50] = 0.0  # zero vectors, signed zeros
+    a[50:100, 1] = -0.0
+    for got, ref in (
+        (cross3(a, b), np.cross(a, b)),
+        (cross3(a, np.array([0.0, 1.0, 0.0])), np.cross(a, [0.0, 1.0, 0.0])),
+    ):
+        assert np.array_equal(got, ref)
+        assert np.array_equal(np.signbit(got), np.signbit(ref))
+    n = np.linalg.norm(a, axis=-1, keepdims=True)
+    assert np.array_equal(normalize(a), np.where(n > 1e-12, a / np.maximum(n, 1e-12), 0.0))

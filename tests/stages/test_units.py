@@ -14,7 +14,7 @@ from schemas import CARD_CAUSES
 from stages.extract import extract_file
 from stages.merge import merge_mesh, merge_vertices
 from stages.split import split_components
-from stages.units import analyze_cards, find_units, ring_measures
+from stages.units import analyze_cards, find_units, ring_layers, ring_measures
 from tests.conftest import REAL_FILES
 
 IDENT = Identity("h0", "x", "0" * 64, np.zeros(3), 1.0, "hair")
@@ -104,6 +104,25 @@ def test_cards_sharing_a_tip_vertex_are_separate_valid_cards():
     comps, res = _analyze(v, f)
     assert len(comps.component_watertight) == 3
     assert _cause_names(res) == ["valid"] * 3
+
+
+def test_ring_layers_are_the_hop_counts_of_a_multi_source_walk():
+    """Against scipy's unweighted Dijkstra from all sources (the walk it replaced), on
+    random sparse graphs with one-way edges (read both ways), isolated vertices and
+    vertices no source reaches."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 10, 300, 2000):
+        for _ in range(5):
+            m = int(rng.integers(0, 2 * n + 1))
+            src, dst = rng.integers(0, n, m), rng.integers(0, n, m)
+            sources = np.unique(rng.integers(0, n, int(rng.integers(1, 4))))
+            graph = coo_matrix((np.ones(m), (src, dst)), shape=(n, n)).tocsr()
+            dist = dijkstra(graph, directed=False, indices=sources, unweighted=True, min_only=True)
+            ref = np.where(np.isfinite(dist), dist, -1).astype(np.int64)
+            assert np.array_equal(ring_layers(src, dst, n, sources), ref)
 
 
 def test_ring_measures_diamond_and_triangle():
