@@ -169,14 +169,20 @@ def normalize(v: np.ndarray) -> np.ndarray:
     return np.where(n > EPS, v / np.maximum(n, EPS), 0.0)
 
 
+def cross_columns(a, b):
+    """The cross product of vectors given as three coordinate arrays each,
+    ``(ax, ay, az) x (bx, by, bz) -> (cx, cy, cz)``: np.cross's products, in its order."""
+    ax, ay, az = a
+    bx, by, bz = b
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` of (n, 3) vectors (b may be one (3,) vector), the same values by the
     same products, without its generic axis handling (several times slower on rows)."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
+    out[..., 0], out[..., 1], out[..., 2] = cross_columns(
+        (a[..., 0], a[..., 1], a[..., 2]), (b[..., 0], b[..., 1], b[..., 2])
+    )
     return out

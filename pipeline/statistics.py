@@ -79,13 +79,10 @@ def summarize(values: dict, report_rows: list[dict] | None = None) -> dict:
     for key in (*POINT_ATTRS, "cards", "points", "card_points", "length"):
         v = values[key]
         # all percentiles from one partition of the values (each alone would sort again)
-        pct = np.percentile(v, PERCENTILES) if len(v) else [None] * len(PERCENTILES)
+        pct = np.percentile(v, PERCENTILES).tolist() if len(v) else [None] * len(PERCENTILES)
         summary[key] = {
             "mean": float(v.mean()) if len(v) else None,
-            **{
-                f"p{q}": None if x is None else float(x)
-                for q, x in zip(PERCENTILES, pct, strict=True)
-            },
+            **{f"p{q}": x for q, x in zip(PERCENTILES, pct, strict=True)},
         }
     lengths = values["length"]
     summary["length_classes"] = {

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.arrays import cross_columns
+
 #: trimesh's zero tolerance of a cross product's length (trimesh.constants.tol.zero)
 TOL_ZERO = np.finfo(np.float64).resolution * 100
 
@@ -89,9 +91,7 @@ def sample_surface(
     corner = [(x[f], y[f], z[f]) for f in (f0, f1, f2)]
     (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = corner
     # trimesh's cross product of the edges 0->1 and 1->2, its face areas
-    ax, ay, az = x1 - x0, y1 - y0, z1 - z0
-    bx, by, bz = x2 - x1, y2 - y1, z2 - z1
-    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    cx, cy, cz = cross_columns((x1 - x0, y1 - y0, z1 - z0), (x2 - x1, y2 - y1, z2 - z1))
     length = np.sqrt((cx * cx + cy * cy) + cz * cz)
     weight_cum = np.cumsum(length / 2.0)
 

@@ -103,10 +103,6 @@ def _box_corners(lo, hi) -> np.ndarray:
 
 
 def _transform(points: np.ndarray, m: np.ndarray) -> np.ndarray:
-    if np.array_equal(m[:3, :3], np.eye(3)):
-        # the usual hair node: no product to take (the same values; adding 0.0 turns
-        # -0.0 into 0.0, as the product with the identity nearly always does)
-        return (points + 0.0) + m[:3, 3]
     return points @ m[:3, :3].T + m[:3, 3]
 
 

@@ -23,7 +23,14 @@ from scipy.sparse.csgraph import connected_components
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import first_indices, rank_by_first, run_ids, run_starts, sort_by_key
+from pipeline.arrays import (
+    cross_columns,
+    first_indices,
+    rank_by_first,
+    run_ids,
+    run_starts,
+    sort_by_key,
+)
 from pipeline.params import MergeParams
 from pipeline.records import HairMesh, Rejected, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -223,13 +230,10 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
     # reductions on (m, 3) arrays are several times slower than 1-D ones
     f0, f1, f2 = np.ascontiguousarray(f.T)
     vx, vy, vz = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
-    ux, uy, uz = vx[f1] - vx[f0], vy[f1] - vy[f0], vz[f1] - vz[f0]
-    wx, wy, wz = vx[f2] - vx[f0], vy[f2] - vy[f0], vz[f2] - vz[f0]
-    # squared doubled area
-    cx = uy * wz - uz * wy
-    cy = uz * wx - ux * wz
-    cz = ux * wy - uy * wx
-    area2 = cx * cx + cy * cy + cz * cz
+    u = (vx[f1] - vx[f0], vy[f1] - vy[f0], vz[f1] - vz[f0])
+    w = (vx[f2] - vx[f0], vy[f2] - vy[f0], vz[f2] - vz[f0])
+    cx, cy, cz = cross_columns(u, w)
+    area2 = cx * cx + cy * cy + cz * cz  # squared doubled area
     ok = (f0 != f1) & (f1 != f2) & (f0 != f2) & (area2 > (2.0 * min_area) ** 2) & (area2 > 0)
     idx = np.flatnonzero(ok)
     if len(idx) == 0:

@@ -13,7 +13,7 @@ from scipy.sparse.csgraph import connected_components
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import rank_by_first, run_starts, sort_by_key, stable_order
+from pipeline.arrays import rank_by_first, sort_by_key, stable_order
 from pipeline.params import SplitParams
 from pipeline.records import Components, HairMesh, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -44,7 +44,8 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
         [np.minimum(a, b) * base + np.maximum(a, b) for a, b in ((f0, f1), (f1, f2), (f2, f0))]
     )
     order, ks = sort_by_key(keys)
-    same = np.flatnonzero(ks[1:] == ks[:-1])  # half edge i and i + 1 of the order share an edge
+    new = np.concatenate(([True], ks[1:] != ks[:-1]))  # a run of one edge starts here
+    same = np.flatnonzero(~new[1:])  # half edge i and i + 1 of the order share an edge
     face = order % m
     graph = sp.coo_matrix(
         (np.ones(len(same), dtype=np.int8), (face[same], face[same + 1])), shape=(m, m)
@@ -53,8 +54,7 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     comp = rank_by_first(labels)
     n_comp = int(comp.max()) + 1
     # watertight: every edge used by exactly two faces (all of them in the same component)
-    starts = run_starts(ks)
-    uses = np.diff(np.append(starts, len(ks)))
+    uses = np.diff(np.append(np.flatnonzero(new), len(ks)))
     bad_half = np.repeat(uses != 2, uses)  # per half edge, in sorted order
     bad = np.bincount(comp[face[bad_half]], minlength=n_comp)
     return comp, bad == 0
