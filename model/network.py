@@ -19,7 +19,12 @@ the README):
   it (``card_structure``);
 - local neighbours: each point token's input also gets the offsets and normals of its
   nearest condition points (``local_neighbours``, :meth:`HairTransformer.neighbour_features`),
-  so whether and where the hair goes on from a point is read from the cloud directly.
+  so whether and where the hair goes on from a point is read from the cloud directly;
+- a cloud grid: the pooled condition also gets the cloud's occupancy of a coarse grid
+  (``cloud_grid``, :func:`grid_occupancy`);
+- condition dropout: a learned null condition stands in for the cloud of some training
+  hairstyles (``condition_dropout``), so that sampling can be guided away from what the
+  model would draw without a condition (:class:`model.sample.Guided`).
 """
 
 from __future__ import annotations
@@ -45,6 +50,21 @@ MAX_CARD_NUMBER = 256
 LOCAL_SCALE = 20.0
 #: tokens whose neighbours are searched at once (bounds the (B, chunk, N) distances)
 LOCAL_CHUNK = 1024
+
+
+#: the cloud grid spans the tokenizer's normalized box, [-0.5, 0.5] on every axis
+GRID_LOW, GRID_HIGH = -0.5, 0.5
+
+
+def grid_occupancy(cloud: torch.Tensor, g: int) -> torch.Tensor:
+    """(B, N, 6) cloud -> (B, g^3) ``log1p`` of the number of its points in each cell of a
+    g x g x g grid over the normalized box (points outside go to the nearest cell)."""
+    u = (cloud[..., :3] - GRID_LOW) / (GRID_HIGH - GRID_LOW)
+    ijk = (u * g).long().clamp(0, g - 1)  # (B, N, 3)
+    cell = (ijk[..., 0] * g + ijk[..., 1]) * g + ijk[..., 2]
+    counts = torch.zeros(cloud.shape[0], g**3, dtype=cloud.dtype, device=cloud.device)
+    counts.scatter_add_(1, cell, torch.ones_like(cell, dtype=cloud.dtype))
+    return counts.log1p()
 
 
 def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -167,6 +187,13 @@ class HairTransformer(nn.Module):
         self.cond_proj = nn.Linear(cfg.condition.width, cfg.d_model)
         if cfg.global_condition:
             self.cond_global = nn.Linear(cfg.condition.width, cfg.d_model)
+        if cfg.cloud_grid:
+            self.grid_embed = _mlp(cfg.cloud_grid**3, cfg.d_model, cfg.d_model)
+        if cfg.condition_dropout:
+            if cfg.local_neighbours:
+                raise ValueError("condition_dropout: local_neighbours reads the cloud directly")
+            self.null_cond = nn.Parameter(torch.zeros(cfg.condition.n_latents, cfg.d_model))
+            self.null_glob = nn.Parameter(torch.zeros(cfg.d_model))
         self.blocks = nn.ModuleList(
             Block(cfg.d_model, cfg.n_heads, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.n_layers)
         )
@@ -257,13 +284,29 @@ class HairTransformer(nn.Module):
             out.append(torch.cat([off, near[..., 3:]], dim=-1).flatten(2))
         return torch.cat(out, dim=1).to(self.local_embed[0].weight.dtype)
 
-    def encode_condition(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def encode_condition(
+        self, cloud: torch.Tensor, null: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(B, N, 6) -> (B, L, C) condition tokens with their positions, and the pooled
-        condition (B, C) added to every token (``global_condition``), else None."""
+        condition (B, C) added to every token (``global_condition``, plus the embedded
+        ``cloud_grid``), else None. ``null`` (B,) bool: those rows get the learned null
+        condition instead (``condition_dropout``)."""
         latents = self.condition(cloud)
         cond = self.cond_proj(latents)
         pos = torch.arange(cond.shape[1], device=cloud.device)
-        glob = self.cond_global(latents.mean(1)) if self.cfg.global_condition else None
+        parts = []
+        if self.cfg.global_condition:
+            parts.append(self.cond_global(latents.mean(1)))
+        if self.cfg.cloud_grid:
+            occupancy = grid_occupancy(cloud, self.cfg.cloud_grid)
+            parts.append(self.grid_embed(occupancy.to(self.grid_embed[0].weight.dtype)))
+        glob = sum(parts) if parts else None
+        if null is not None:
+            if not self.cfg.condition_dropout:
+                raise ValueError("a null condition needs a model trained with condition_dropout")
+            cond = torch.where(null[:, None, None], self.null_cond.to(cond.dtype), cond)
+            base = glob if glob is not None else torch.zeros_like(cond[:, 0])
+            glob = torch.where(null[:, None], self.null_glob.to(base.dtype), base)
         return cond + self.pos_embed(pos), glob
 
     def run_blocks(self, x: torch.Tensor, caches: list[dict] | None = None) -> torch.Tensor:
@@ -297,7 +340,11 @@ class HairTransformer(nn.Module):
         loss : scalar tensor, CE(attributes) + BCE(EOS) + BCE(MOS); parts in ``logits["parts"]``
             (``ce`` there is always against the one-hot targets, whatever trains)
         """
-        cond, glob = self.encode_condition(batch.cloud)  # (B, L, C), (B, C)
+        null = None
+        if self.training and self.cfg.condition_dropout:
+            b = batch.cloud.shape[0]
+            null = torch.rand(b, device=batch.cloud.device) < self.cfg.condition_dropout
+        cond, glob = self.encode_condition(batch.cloud, null)  # (B, L, C), (B, C)
         tok = self.embed_tokens(batch.kind, batch.levels, glob=glob, cloud=batch.cloud)  # (B, T, C)
         x = self.run_blocks(torch.cat([cond, tok], dim=1))
         f = x[:, cond.shape[1] : -1]  # (B, T-1, C): position i predicts token i+1
@@ -350,13 +397,21 @@ class HairTransformer(nn.Module):
 
     # ------------------------------------------------------------------ incremental decoding
 
-    def start(self, cloud: torch.Tensor, *, use_cache: bool = True, capacity: int | None = None):
+    def start(
+        self,
+        cloud: torch.Tensor,
+        *,
+        use_cache: bool = True,
+        capacity: int | None = None,
+        null: torch.Tensor | None = None,
+    ):
         """Condition + SOS through the transformer; returns (f of SOS, decoding state).
 
         ``capacity``: tokens the KV cache is sized for (default: the maximum length).
+        ``null`` (B,) bool: rows decoded under the null condition (``condition_dropout``).
         """
         b = cloud.shape[0]
-        cond, glob = self.encode_condition(cloud)
+        cond, glob = self.encode_condition(cloud, null)
         kind = torch.full((b, 1), SOS, dtype=torch.long, device=cloud.device)
         levels = torch.zeros((b, 1, 5), dtype=torch.long, device=cloud.device)
         cap = cond.shape[1] + (capacity or self.cfg.tokenizer.max_length)

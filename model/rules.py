@@ -22,6 +22,14 @@ from model.tokenizer import EOS, MOS, POINT, TokenizerConfig, level_values
 class SampleConfig:
     temperature: float = 1.0
     top_k: int = 0
+    #: classifier-free guidance: every logit is ``null + guidance * (cond - null)``, from
+    #: the model under its condition and under the null condition (1: the conditional
+    #: model alone; other values need a model trained with ``condition_dropout``)
+    guidance: float = 1.0
+    #: the temperature of a card's first point (its root) where it should differ from
+    #: ``temperature`` (None: the same). Greedy roots pile up: the most probable next root
+    #: is where the cards so far already are
+    root_temperature: float | None = None
     seed: int = 0
     use_cache: bool = True
     max_tokens: int = 8192

@@ -9,6 +9,7 @@ each switchable:
 - root verification: a card's first point farther than 0.03 from the input cloud is
   replaced by the first of the 10 most probable xyz combinations within 0.03 (else the
   nearest of them);
+- classifier-free guidance (``guidance``, :class:`Guided`), off by default;
 - length normalization: a card stops at ``hard_stop`` points; a card of more than
   ``resample_over`` points is resampled to ``resample_to`` by a cubic spline (in the
   output; the model's context keeps the points it generated, so that all sequences of a
@@ -46,7 +47,7 @@ from model.tokenizer import POINT, level_values
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Generated", "SampleConfig", "generate", "quantize_int8", "to_hairstyle"]
+__all__ = ["Generated", "Guided", "SampleConfig", "generate", "quantize_int8", "to_hairstyle"]
 
 
 @dataclass
@@ -80,6 +81,52 @@ def _pick(logits: torch.Tensor, cfg: SampleConfig, gen: torch.Generator) -> torc
     return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=gen).squeeze(-1)
 
 
+class Guided:
+    """The decoding interface of a model trained with ``condition_dropout``, guided.
+
+    Every call runs the batch twice over, under its conditions and under the null one,
+    and each logit becomes ``null + scale * (cond - null)``: what the condition changes,
+    ``scale`` times over. The decoding state and ``f`` hold both halves."""
+
+    def __init__(self, model: HairTransformer, scale: float):
+        if not model.cfg.condition_dropout:
+            raise ValueError("guidance needs a model trained with condition_dropout > 0")
+        self.model, self.scale, self.cfg = model, float(scale), model.cfg
+
+    def eval(self) -> Guided:
+        self.model.eval()
+        return self
+
+    def _mix(self, logits: torch.Tensor) -> torch.Tensor:
+        cond, null = logits.chunk(2)
+        return null + self.scale * (cond - null)
+
+    @staticmethod
+    def _twice(t: torch.Tensor) -> torch.Tensor:
+        return torch.cat([t, t])
+
+    def start(self, clouds: torch.Tensor, **kw):
+        b = clouds.shape[0]
+        null = torch.arange(2 * b, device=clouds.device) >= b
+        return self.model.start(self._twice(clouds), null=null, **kw)
+
+    def step(self, state: dict, kind: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
+        return self.model.step(state, self._twice(kind), self._twice(levels))
+
+    def stop_logits(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mos, eos = self.model.stop_logits(f)
+        return self._mix(mos), self._mix(eos)
+
+    def position_logits(self, f: torch.Tensor) -> list[torch.Tensor]:
+        return [self._mix(lg) for lg in self.model.position_logits(f)]
+
+    def width_logits(self, f: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
+        return self._mix(self.model.width_logits(f, self._twice(levels)))
+
+    def thickness_logits(self, f: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
+        return self._mix(self.model.thickness_logits(f, self._twice(levels)))
+
+
 @torch.inference_mode()
 def generate(
     model: HairTransformer,
@@ -97,12 +144,17 @@ def generate(
     """
     cfg = cfg or SampleConfig()
     model.eval()
+    if cfg.guidance != 1.0:
+        model = Guided(model, cfg.guidance)
     tok = model.cfg.tokenizer
     device = clouds.device
     b = clouds.shape[0]
     gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
     pts_in = input_points or [c[:, :3].float().cpu().numpy() for c in clouds]
     rules = Rules(b, cfg, tok, [cKDTree(p) for p in pts_in])
+    root_cfg = None
+    if cfg.root_temperature is not None and cfg.root_temperature != cfg.temperature:
+        root_cfg = dataclasses.replace(cfg, temperature=cfg.root_temperature)
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
     levels = torch.zeros((b, 5), dtype=torch.long, device=device)
@@ -114,6 +166,10 @@ def generate(
         eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
         pos = [lg.float() for lg in model.position_logits(f)]
         xyz = torch.stack([_pick(lg, cfg, gen) for lg in pos], dim=1).cpu().numpy()  # (B, 3)
+        roots = rules.cur_len == 0  # a card starts (a point: MOS / EOS need an open card)
+        if root_cfg is not None and roots.any():
+            drawn = torch.stack([_pick(lg, root_cfg, gen) for lg in pos], dim=1).cpu().numpy()
+            xyz[roots] = drawn[roots]
         kind = rules.kinds(mos_p, eos_p)
         xyz = rules.verify_roots(xyz, pos, kind)
         levels.zero_()

@@ -20,7 +20,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-from tqdm.auto import tqdm
+# the terminal bar: tqdm.auto would also import asyncio (and look for notebook widgets),
+# ~15-30 ms of every launch before the first file is read
+from tqdm import tqdm
 
 from pipeline.params import ExecutionParams
 

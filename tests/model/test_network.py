@@ -180,3 +180,34 @@ def test_neighbour_features_are_the_offsets_and_normals_of_the_nearest_cloud_poi
     b = model.embed_tokens(kind, lv, cloud=moved)
     torch.testing.assert_close(a[:, [0, 2]], b[:, [0, 2]])
     assert not torch.allclose(a[:, 1], b[:, 1])
+
+
+def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
+    import dataclasses
+
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(tiny().model, condition_dropout=1.0, cloud_grid=4)
+    model = HairTransformer(cfg).train()
+    batch = collate(_samples(2))
+    other = collate(_samples(2))
+    other.cloud = torch.randn_like(other.cloud)
+    # every condition dropped: the loss does not depend on the clouds ...
+    _, a = model(batch, W)
+    _, b = model(other, W)
+    torch.testing.assert_close(a, b)
+    a.backward()
+    assert model.null_cond.grad.abs().sum() > 0 and model.null_glob.grad.abs().sum() > 0
+    # ... and in evaluation every hairstyle has its own again
+    model.eval()
+    assert not torch.allclose(model(batch, W)[1], model(other, W)[1])
+
+
+def test_grid_occupancy_counts_every_point_once():
+    from model.network import grid_occupancy
+
+    cloud = torch.tensor([[[-0.5, -0.5, -0.5], [0.49, 0.49, 0.49], [0.9, -0.4, -0.4], [0.0] * 3]])
+    cloud = torch.cat([cloud, torch.zeros_like(cloud)], -1)
+    occ = grid_occupancy(cloud, 2).expm1()
+    # cells (i, j, k) in x-major order; the point outside goes to cell (1, 0, 0)
+    assert occ.sum() == 4
+    assert occ[0, 0] == 1 and occ[0, 7] == 2 and occ[0, 4] == 1

@@ -12,8 +12,8 @@ import trimesh
 
 from model.config import tiny
 from model.network import HairTransformer
-from model.sample import SampleConfig, generate
-from model.tokenizer import TokenizerConfig, discretize
+from model.sample import Guided, SampleConfig, generate
+from model.tokenizer import POINT, TokenizerConfig, discretize, encode_points
 
 TOK = TokenizerConfig()
 
@@ -197,3 +197,71 @@ def test_sample_and_evaluate_cli(built, tmp_path):
     assert metrics["floor"]["chamfer"]["median"] < metrics["random_train"]["chamfer"]["median"]
     assert set(metrics["model_beats"]) == {"random_train", "retrieval"}
     assert (ev / "per_hairstyle.parquet").exists()
+
+
+def _guided_model() -> HairTransformer:
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(tiny().model, condition_dropout=0.1, cloud_grid=4)
+    model = HairTransformer(cfg).eval()
+    with torch.no_grad():  # a null condition unlike any cloud's (it starts at zero)
+        model.null_cond.normal_(std=1.0)
+        model.null_glob.normal_(std=1.0)
+    return model
+
+
+def test_guidance_one_is_the_conditional_model_and_zero_the_null_one():
+    model = _guided_model()
+    cloud = torch.randn(2, 64, 6)
+    cfg = SampleConfig(temperature=0.0, max_tokens=40, root_check=False)
+    plain = generate(model, cloud, cfg)
+    # the wrapper at scale 1 runs both halves and mixes them: the same tokens
+    one = generate(Guided(model, 1.0), cloud, cfg)
+    # scale 0 is the model under the null condition alone, whatever the cloud
+    zero = generate(Guided(model, 0.0), cloud, cfg)
+    null_a = generate(Guided(model, 0.0), torch.randn(2, 64, 6), cfg)
+    for p, o in zip(plain, one, strict=True):
+        np.testing.assert_array_equal(p.points, o.points)
+    for z, n in zip(zero, null_a, strict=True):
+        np.testing.assert_array_equal(z.points, n.points)
+    assert any(
+        len(p.points) != len(z.points) or not np.array_equal(p.points, z.points)
+        for p, z in zip(plain, zero, strict=True)
+    )
+
+
+def test_guidance_needs_condition_dropout():
+    model = HairTransformer(tiny().model).eval()
+    with pytest.raises(ValueError, match="condition_dropout"):
+        generate(model, torch.randn(1, 64, 6), SampleConfig(guidance=2.0, max_tokens=8))
+
+
+def test_root_temperature_draws_the_roots_only():
+    torch.manual_seed(0)
+    model = HairTransformer(tiny().model).eval()
+    cloud = torch.randn(2, 64, 6)
+    greedy = SampleConfig(
+        temperature=0.0, max_tokens=60, root_check=False, mos=False, spline_stop=False
+    )
+    base = generate(model, cloud, greedy)
+    # the same temperature for roots: the greedy samples, to the bit
+    same = generate(model, cloud, dataclasses.replace(greedy, root_temperature=0.0))
+    for a, b in zip(base, same, strict=True):
+        np.testing.assert_array_equal(a.points, b.points)
+    drawn = [
+        generate(model, cloud, dataclasses.replace(greedy, root_temperature=5.0, seed=s))
+        for s in (0, 1)
+    ]
+    # with no MOS and no spline stop every sample is one card, whose root differs between
+    # seeds
+    roots = [[g.points[0] for g in d] for d in drawn]
+    assert any(not np.array_equal(r0, r1) for r0, r1 in zip(*roots, strict=True))
+    # every point after the root is the greedy one: teacher-forced through the model, each
+    # is the argmax of its position logits
+    g = drawn[1][0]
+    lv = torch.from_numpy(encode_points(g.points, g.width, g.thickness, TOK))
+    with torch.no_grad():
+        f, state = model.start(cloud[:1])
+        for k in range(len(lv) - 1):
+            f = model.step(state, torch.tensor([POINT]), lv[k][None])
+            best = [int(lg.argmax()) for lg in model.position_logits(f)]
+            assert best == lv[k + 1, :3].tolist(), k
