@@ -54,10 +54,6 @@ class ModelConfig:
     #: nearest to it (0: off): where the hair surface goes on from this point, and whether
     #: it does, read straight from the condition rather than through attention
     local_neighbours: int = 0
-    #: the pooled condition also gets the cloud's occupancy of a G x G x G grid over the
-    #: normalized box (0: off): where the hair is, above all how far down it reaches, as
-    #: plain numbers rather than something the encoder must learn to say
-    cloud_grid: int = 0
     #: in training, each hairstyle's condition is replaced by a learned null condition
     #: with this probability (0: off); sampling can then guide by the difference
     #: (classifier-free guidance, ``SampleConfig.guidance``)

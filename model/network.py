@@ -20,8 +20,6 @@ the README):
 - local neighbours: each point token's input also gets the offsets and normals of its
   nearest condition points (``local_neighbours``, :meth:`HairTransformer.neighbour_features`),
   so whether and where the hair goes on from a point is read from the cloud directly;
-- a cloud grid: the pooled condition also gets the cloud's occupancy of a coarse grid
-  (``cloud_grid``, :func:`grid_occupancy`);
 - condition dropout: a learned null condition stands in for the cloud of some training
   hairstyles (``condition_dropout``), so that sampling can be guided away from what the
   model would draw without a condition (:class:`model.sample.Guided`).
@@ -50,21 +48,6 @@ MAX_CARD_NUMBER = 256
 LOCAL_SCALE = 20.0
 #: tokens whose neighbours are searched at once (bounds the (B, chunk, N) distances)
 LOCAL_CHUNK = 1024
-
-
-#: the cloud grid spans the tokenizer's normalized box, [-0.5, 0.5] on every axis
-GRID_LOW, GRID_HIGH = -0.5, 0.5
-
-
-def grid_occupancy(cloud: torch.Tensor, g: int) -> torch.Tensor:
-    """(B, N, 6) cloud -> (B, g^3) ``log1p`` of the number of its points in each cell of a
-    g x g x g grid over the normalized box (points outside go to the nearest cell)."""
-    u = (cloud[..., :3] - GRID_LOW) / (GRID_HIGH - GRID_LOW)
-    ijk = (u * g).long().clamp(0, g - 1)  # (B, N, 3)
-    cell = (ijk[..., 0] * g + ijk[..., 1]) * g + ijk[..., 2]
-    counts = torch.zeros(cloud.shape[0], g**3, dtype=cloud.dtype, device=cloud.device)
-    counts.scatter_add_(1, cell, torch.ones_like(cell, dtype=cloud.dtype))
-    return counts.log1p()
 
 
 def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -187,8 +170,6 @@ class HairTransformer(nn.Module):
         self.cond_proj = nn.Linear(cfg.condition.width, cfg.d_model)
         if cfg.global_condition:
             self.cond_global = nn.Linear(cfg.condition.width, cfg.d_model)
-        if cfg.cloud_grid:
-            self.grid_embed = _mlp(cfg.cloud_grid**3, cfg.d_model, cfg.d_model)
         if cfg.condition_dropout:
             if cfg.local_neighbours:
                 raise ValueError("condition_dropout: local_neighbours reads the cloud directly")
@@ -288,19 +269,13 @@ class HairTransformer(nn.Module):
         self, cloud: torch.Tensor, null: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(B, N, 6) -> (B, L, C) condition tokens with their positions, and the pooled
-        condition (B, C) added to every token (``global_condition``, plus the embedded
-        ``cloud_grid``), else None. ``null`` (B,) bool: those rows get the learned null
-        condition instead (``condition_dropout``)."""
+        condition (B, C) added to every token (``global_condition``), else None.
+        ``null`` (B,) bool: those rows get the learned null condition instead
+        (``condition_dropout``)."""
         latents = self.condition(cloud)
         cond = self.cond_proj(latents)
         pos = torch.arange(cond.shape[1], device=cloud.device)
-        parts = []
-        if self.cfg.global_condition:
-            parts.append(self.cond_global(latents.mean(1)))
-        if self.cfg.cloud_grid:
-            occupancy = grid_occupancy(cloud, self.cfg.cloud_grid)
-            parts.append(self.grid_embed(occupancy.to(self.grid_embed[0].weight.dtype)))
-        glob = sum(parts) if parts else None
+        glob = self.cond_global(latents.mean(1)) if self.cfg.global_condition else None
         if null is not None:
             if not self.cfg.condition_dropout:
                 raise ValueError("a null condition needs a model trained with condition_dropout")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -183,10 +185,8 @@ def test_neighbour_features_are_the_offsets_and_normals_of_the_nearest_cloud_poi
 
 
 def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
-    import dataclasses
-
     torch.manual_seed(0)
-    cfg = dataclasses.replace(tiny().model, condition_dropout=1.0, cloud_grid=4)
+    cfg = dataclasses.replace(tiny().model, condition_dropout=1.0)
     model = HairTransformer(cfg).train()
     batch = collate(_samples(2))
     other = collate(_samples(2))
@@ -200,14 +200,3 @@ def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
     # ... and in evaluation every hairstyle has its own again
     model.eval()
     assert not torch.allclose(model(batch, W)[1], model(other, W)[1])
-
-
-def test_grid_occupancy_counts_every_point_once():
-    from model.network import grid_occupancy
-
-    cloud = torch.tensor([[[-0.5, -0.5, -0.5], [0.49, 0.49, 0.49], [0.9, -0.4, -0.4], [0.0] * 3]])
-    cloud = torch.cat([cloud, torch.zeros_like(cloud)], -1)
-    occ = grid_occupancy(cloud, 2).expm1()
-    # cells (i, j, k) in x-major order; the point outside goes to cell (1, 0, 0)
-    assert occ.sum() == 4
-    assert occ[0, 0] == 1 and occ[0, 7] == 2 and occ[0, 4] == 1

@@ -201,7 +201,7 @@ def test_sample_and_evaluate_cli(built, tmp_path):
 
 def _guided_model() -> HairTransformer:
     torch.manual_seed(0)
-    cfg = dataclasses.replace(tiny().model, condition_dropout=0.1, cloud_grid=4)
+    cfg = dataclasses.replace(tiny().model, condition_dropout=0.1)
     model = HairTransformer(cfg).eval()
     with torch.no_grad():  # a null condition unlike any cloud's (it starts at zero)
         model.null_cond.normal_(std=1.0)
