@@ -8,7 +8,7 @@ from (``preset: small``) and overrides keys below it.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import yaml
@@ -69,9 +69,16 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
+        """The config of ``d``. A key this version does not know is an option that was
+        tried and removed (the README says which): a checkpoint that had it off loads,
+        one that had it on is refused, since its weights need code that is gone."""
         d = dict(d)
         cond = ConditionConfig(**d.pop("condition"))
         tok = TokenizerConfig.from_dict(d.pop("tokenizer"))
+        known = {f.name for f in fields(cls)}
+        for key in sorted(set(d) - known):
+            if d.pop(key):
+                raise ValueError(f"model option {key!r} is on, and this version has no such option")
         return cls(**d, condition=cond, tokenizer=tok)
 
 

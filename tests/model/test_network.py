@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
 from model import checkpoint
@@ -200,3 +201,12 @@ def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
     # ... and in evaluation every hairstyle has its own again
     model.eval()
     assert not torch.allclose(model(batch, W)[1], model(other, W)[1])
+
+
+def test_a_checkpoint_config_with_a_removed_option_loads_only_when_it_was_off():
+    from model.config import ModelConfig
+
+    d = tiny().model.to_dict()
+    assert ModelConfig.from_dict({**d, "root_pointer": False}) == tiny().model
+    with pytest.raises(ValueError, match="cloud_grid"):
+        ModelConfig.from_dict({**d, "cloud_grid": 8})
