@@ -109,6 +109,12 @@ class Rules:
         """(n, 3) positions of (n, >=3) levels."""
         return np.stack([self.values[a][levels[:, a]] for a in range(3)], axis=1)
 
+    @property
+    def opening(self) -> np.ndarray:
+        """(B,) bool: the sequences whose next point starts a card (its root); MOS and EOS
+        need an open card, so their next token is a point."""
+        return self.cur_len == 0
+
     def kinds(self, mos_p: np.ndarray, eos_p: np.ndarray) -> np.ndarray:
         """The token kind of every sequence before its point is known."""
         cfg = self.cfg
@@ -132,7 +138,7 @@ class Rules:
         """Root verification of the sequences whose next point starts a card; ``logits``
         are the (B, levels) position logits of x, y, z."""
         cfg = self.cfg
-        starts = np.nonzero((kind == POINT) & (self.cur_len == 0))[0]
+        starts = np.nonzero((kind == POINT) & self.opening)[0]
         if not cfg.root_check or len(starts) == 0:
             return xyz
         pos = self.xyz(xyz[starts])

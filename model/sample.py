@@ -89,8 +89,7 @@ class Guided:
     ``scale`` times over. The decoding state and ``f`` hold both halves."""
 
     def __init__(self, model: HairTransformer, scale: float):
-        if not model.cfg.condition_dropout:
-            raise ValueError("guidance needs a model trained with condition_dropout > 0")
+        # a model without a null condition is refused by its encode_condition, at start
         self.model, self.scale, self.cfg = model, float(scale), model.cfg
 
     def eval(self) -> Guided:
@@ -166,10 +165,9 @@ def generate(
         eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
         pos = [lg.float() for lg in model.position_logits(f)]
         xyz = torch.stack([_pick(lg, cfg, gen) for lg in pos], dim=1).cpu().numpy()  # (B, 3)
-        roots = rules.cur_len == 0  # a card starts (a point: MOS / EOS need an open card)
-        if root_cfg is not None and roots.any():
+        if root_cfg is not None and rules.opening.any():
             drawn = torch.stack([_pick(lg, root_cfg, gen) for lg in pos], dim=1).cpu().numpy()
-            xyz[roots] = drawn[roots]
+            xyz[rules.opening] = drawn[rules.opening]
         kind = rules.kinds(mos_p, eos_p)
         xyz = rules.verify_roots(xyz, pos, kind)
         levels.zero_()
