@@ -1,7 +1,7 @@
 """Does the model learn the distribution? Train on a generated corpus, judge on test hairstyles.
 
     python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset tiny]
-    python -m benchmarks.learn --reuse-model [--sample JSON]   # score the last model again
+    python -m benchmarks.learn --reuse-model [--sample JSON] [--prefix-cards K]   # the last model
 
 Synthesizes ``--n`` characters (not timed, cached under .bench/), builds them on the
 stages' Dask cluster, trains the preset for ``--minutes`` of wall clock on this machine,
@@ -19,6 +19,8 @@ is what the model takes from its condition.
 
 ``--reuse-model`` skips training and scores the model the last run left in .bench/ (with
 ``--sample``, under other sampling rules): the same figures for the same weights.
+``--prefix-cards K`` gives every test hairstyle's first K true cards and lets the model
+generate the rest: how much of the error lies in how a hairstyle starts.
 """
 
 from __future__ import annotations
@@ -116,6 +118,12 @@ def main() -> None:
         "--reuse-model", action="store_true", help="score the last run's model, no training"
     )
     ap.add_argument("--sample", default="{}", help="JSON of SampleConfig fields to override")
+    ap.add_argument(
+        "--prefix-cards",
+        type=int,
+        default=0,
+        help="give each test hairstyle's first K true cards, generate the rest",
+    )
     args = ap.parse_args()
     torch.manual_seed(0)
     root = corpus(args.n, seed=21)
@@ -149,7 +157,9 @@ def main() -> None:
         data,
         data / POINTCLOUDS_DIR,
         CACHE / "learn-eval",
-        cfg=EvalConfig(args.tests, "test", 0, sample, batch=args.tests),
+        cfg=EvalConfig(
+            args.tests, "test", 0, sample, batch=args.tests, prefix_cards=args.prefix_cards
+        ),
         reference=reference_surface(root, params),
     )
     sampled = time.perf_counter() - t1

@@ -35,8 +35,8 @@ import torch
 from model import checkpoint
 from model.baselines import train_pool
 from model.metrics import all_metrics, card_metrics
-from model.sample import SampleConfig, generate, to_hairstyle
-from model.tokenizer import decode_points, encode_points
+from model.sample import SampleConfig, card_prefix, generate, to_hairstyle
+from model.tokenizer import TokenSequence, build_sequence, decode_points, encode_points
 from pipeline import records as rec
 from pipeline.cards import build_mesh
 from pipeline.io import write_json, write_table
@@ -66,6 +66,9 @@ class EvalConfig:
     sample: SampleConfig
     #: test hairstyles generated together
     batch: int = 8
+    #: each test hairstyle's first true cards are given (teacher-forced), the model goes
+    #: on from there: how much of the error is in how a hairstyle starts (0: none given)
+    prefix_cards: int = 0
 
     @classmethod
     def from_params(cls, e: EvaluateParams, *, split: str = "test") -> EvalConfig:
@@ -96,6 +99,10 @@ def quantized(h: rec.Hairstyle, tok) -> rec.Hairstyle:
     return replace(h, points=v[:, :3], width=v[:, 3], thickness=v[:, 4])
 
 
+def true_sequence(h: rec.Hairstyle, tok) -> TokenSequence:
+    return build_sequence(encode_points(h.points, h.width, h.thickness, tok), h.card_length, tok)
+
+
 def _generate_all(model, tests, clouds, n_points: int, cfg: EvalConfig):
     """Generated hairstyles of every test, ``cfg.batch`` at a time; seconds spent."""
     t0 = time.perf_counter()
@@ -110,7 +117,11 @@ def _generate_all(model, tests, clouds, n_points: int, cfg: EvalConfig):
         sample = replace(cfg.sample, seed=cfg.seed + i)
         inputs = [clouds[j][:, :3] for j in chunk]
         cond = torch.from_numpy(np.stack(cond)).to(next(model.parameters()).device)
-        out += generate(model, cond, sample, input_points=inputs)
+        prefix = None
+        if cfg.prefix_cards:
+            tok = model.cfg.tokenizer
+            prefix = [card_prefix(true_sequence(tests[j], tok), cfg.prefix_cards) for j in chunk]
+        out += generate(model, cond, sample, input_points=inputs, prefix=prefix)
     return out, time.perf_counter() - t0
 
 

@@ -43,11 +43,19 @@ from scipy.spatial import cKDTree
 
 from model.network import HairTransformer
 from model.rules import EVENTS, Rules, SampleConfig
-from model.tokenizer import POINT, level_values
+from model.tokenizer import EOS, MOS, POINT, TokenSequence, level_values
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Generated", "Guided", "SampleConfig", "generate", "quantize_int8", "to_hairstyle"]
+__all__ = [
+    "Generated",
+    "Guided",
+    "SampleConfig",
+    "card_prefix",
+    "generate",
+    "quantize_int8",
+    "to_hairstyle",
+]
 
 
 @dataclass
@@ -133,6 +141,7 @@ def generate(
     cfg: SampleConfig | None = None,
     *,
     input_points: list[np.ndarray] | None = None,
+    prefix: list[TokenSequence] | None = None,
 ) -> list[Generated]:
     """Generate one hairstyle per condition cloud.
 
@@ -140,6 +149,9 @@ def generate(
     ----------
     clouds : (B, N, 6) float tensor, points and normals fed to the encoder
     input_points : per sample (n, 3) arrays for root verification (default: the clouds)
+    prefix : per sample, tokens that follow SOS whatever the model says (teacher
+        forcing, e.g. a hairstyle's first true cards; :func:`card_prefix`); the rules'
+        events count only the tokens decoded after it
     """
     cfg = cfg or SampleConfig()
     model.eval()
@@ -157,9 +169,14 @@ def generate(
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
     levels = torch.zeros((b, 5), dtype=torch.long, device=device)
-    for _ in range(cfg.max_tokens - 1):
+    forced_len = np.array([len(q) for q in prefix]) if prefix else None
+    forced = np.zeros(0, dtype=np.int64)
+    for step in range(cfg.max_tokens - 1):
         if rules.done.all():
             break
+        if forced_len is not None:
+            forced = np.flatnonzero(step < forced_len)
+            events = rules.events[forced].copy()
         mos_l, eos_l = model.stop_logits(f)
         mos_p = torch.sigmoid(mos_l.float()).cpu().numpy()
         eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
@@ -176,6 +193,11 @@ def generate(
         levels[:, 4] = _pick(model.thickness_logits(f, levels).float(), cfg, gen)
         lv = levels.cpu().numpy().copy()  # the tensor is reused next step
         kind = rules.spline_stops(lv, kind)
+        if len(forced):
+            kind[forced] = [prefix[i].kind[step] for i in forced]
+            lv[forced] = [prefix[i].levels[step] for i in forced]
+            levels[forced] = torch.from_numpy(lv[forced]).to(device)
+            rules.events[forced] = events
         n_tokens += ~rules.done
         rules.record(kind, lv)
         kinds = torch.from_numpy(kind).to(device)
@@ -187,6 +209,14 @@ def generate(
         ended = "eos" if rules.done[i] else "max_tokens"
         out.append(_decode(cards, tok, cfg, int(n_tokens[i]), events, ended))
     return out
+
+
+def card_prefix(seq: TokenSequence, n_cards: int) -> TokenSequence:
+    """The tokens of a sequence after SOS through its ``n_cards``-th card and the MOS
+    that ends it (the whole sequence, EOS included, when it has no more cards)."""
+    ends = np.flatnonzero((seq.kind == MOS) | (seq.kind == EOS))
+    stop = ends[min(n_cards, len(ends)) - 1] + 1 if n_cards > 0 else 1
+    return TokenSequence(seq.kind[1:stop], seq.levels[1:stop])
 
 
 def _decode(cards, tok, cfg: SampleConfig, n_tokens: int, events: dict, ended: str) -> Generated:

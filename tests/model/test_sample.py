@@ -12,8 +12,15 @@ import trimesh
 
 from model.config import tiny
 from model.network import HairTransformer
-from model.sample import Guided, SampleConfig, generate
-from model.tokenizer import POINT, TokenizerConfig, discretize, encode_points
+from model.sample import Guided, SampleConfig, card_prefix, generate
+from model.tokenizer import (
+    POINT,
+    TokenizerConfig,
+    build_sequence,
+    decode_points,
+    discretize,
+    encode_points,
+)
 
 TOK = TokenizerConfig()
 
@@ -265,3 +272,36 @@ def test_root_temperature_draws_the_roots_only():
             f = model.step(state, torch.tensor([POINT]), lv[k][None])
             best = [int(lg.argmax()) for lg in model.position_logits(f)]
             assert best == lv[k + 1, :3].tolist(), k
+
+
+def _hairstyle_sequence(n_cards=12, n_points=6):
+    """A constructed hairstyle: straight cards hanging from a ring, as a token sequence."""
+    ang = np.linspace(-np.pi, np.pi, n_cards, endpoint=False)
+    t = np.linspace(0.0, 0.2, n_points)
+    pts = np.concatenate(
+        [np.stack([0.1 * np.sin(a) + 0 * t, 0.25 - t, 0.1 * np.cos(a) + 0 * t], 1) for a in ang]
+    )
+    levels = encode_points(pts, np.full(len(pts), 0.02), np.full(len(pts), 0.01), TOK)
+    return build_sequence(levels, np.full(n_cards, n_points), TOK), decode_points(levels, TOK)
+
+
+def test_prefix_cards_are_kept_and_the_model_goes_on_from_them():
+    torch.manual_seed(0)
+    model = HairTransformer(tiny().model).eval()
+    cloud = torch.randn(1, 64, 6)
+    seq, values = _hairstyle_sequence()
+    cfg = SampleConfig(temperature=0.0, max_tokens=120)
+    assert len(card_prefix(seq, 0)) == 0
+    two = generate(model, cloud, cfg, prefix=[card_prefix(seq, 2)])[0]
+    # the first two cards are the given ones, to the level; then the model's own
+    assert two.card_length[:2].tolist() == [6, 6]
+    np.testing.assert_allclose(two.points[:12], values[:12, :3])
+    np.testing.assert_allclose(two.width[:12], values[:12, 3])
+    assert len(two.card_length) > 2
+    free = generate(model, cloud, cfg)[0]
+    assert not np.allclose(free.points[:12], values[:12, :3])
+    # the whole sequence given: the hairstyle itself, ended by its EOS, no rule fired
+    whole = generate(model, cloud, cfg, prefix=[card_prefix(seq, 100)])[0]
+    assert whole.ended == "eos" and whole.card_length.tolist() == [6] * 12
+    np.testing.assert_allclose(whole.points, values[:, :3])
+    assert not any(whole.events.values())
