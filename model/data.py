@@ -135,12 +135,17 @@ class ShardDataset(IterableDataset):
         )
 
     def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray) -> Sample:
-        levels = encode_points(h.points, h.width, h.thickness, self.tok)
-        seq = build_sequence(levels, h.card_length, self.tok)
+        seq = hairstyle_sequence(h, self.tok)
         rng = np.random.default_rng(subsample_seed(h.ident.hairstyle_id, self.seed, self.epoch))
         pick = rng.choice(len(points), size=min(self.n_points, len(points)), replace=False)
         cloud = np.concatenate([points[pick], normals[pick]], axis=1).astype(np.float32)
         return Sample(h.ident.hairstyle_id, seq, cloud)
+
+
+def hairstyle_sequence(h: rec.Hairstyle, tok: TokenizerConfig) -> TokenSequence:
+    """A hairstyle's control points as the model's token sequence."""
+    levels = encode_points(h.points, h.width, h.thickness, tok)
+    return build_sequence(levels, h.card_length, tok)
 
 
 def collate(samples: list[Sample]) -> Batch:

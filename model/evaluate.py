@@ -34,9 +34,10 @@ import torch
 
 from model import checkpoint
 from model.baselines import train_pool
+from model.data import hairstyle_sequence
 from model.metrics import all_metrics, card_metrics
 from model.sample import SampleConfig, card_prefix, generate, to_hairstyle
-from model.tokenizer import TokenSequence, build_sequence, decode_points, encode_points
+from model.tokenizer import decode_points, encode_points
 from pipeline import records as rec
 from pipeline.cards import build_mesh
 from pipeline.io import write_json, write_table
@@ -99,10 +100,6 @@ def quantized(h: rec.Hairstyle, tok) -> rec.Hairstyle:
     return replace(h, points=v[:, :3], width=v[:, 3], thickness=v[:, 4])
 
 
-def true_sequence(h: rec.Hairstyle, tok) -> TokenSequence:
-    return build_sequence(encode_points(h.points, h.width, h.thickness, tok), h.card_length, tok)
-
-
 def _generate_all(model, tests, clouds, n_points: int, cfg: EvalConfig):
     """Generated hairstyles of every test, ``cfg.batch`` at a time; seconds spent."""
     t0 = time.perf_counter()
@@ -120,7 +117,9 @@ def _generate_all(model, tests, clouds, n_points: int, cfg: EvalConfig):
         prefix = None
         if cfg.prefix_cards:
             tok = model.cfg.tokenizer
-            prefix = [card_prefix(true_sequence(tests[j], tok), cfg.prefix_cards) for j in chunk]
+            prefix = [
+                card_prefix(hairstyle_sequence(tests[j], tok), cfg.prefix_cards) for j in chunk
+            ]
         out += generate(model, cond, sample, input_points=inputs, prefix=prefix)
     return out, time.perf_counter() - t0
 

@@ -279,7 +279,12 @@ def _hairstyle_sequence(n_cards=12, n_points=6):
     ang = np.linspace(-np.pi, np.pi, n_cards, endpoint=False)
     t = np.linspace(0.0, 0.2, n_points)
     pts = np.concatenate(
-        [np.stack([0.1 * np.sin(a) + 0 * t, 0.25 - t, 0.1 * np.cos(a) + 0 * t], 1) for a in ang]
+        [
+            np.stack(
+                [np.full_like(t, 0.1 * np.sin(a)), 0.25 - t, np.full_like(t, 0.1 * np.cos(a))], 1
+            )
+            for a in ang
+        ]
     )
     levels = encode_points(pts, np.full(len(pts), 0.02), np.full(len(pts), 0.01), TOK)
     return build_sequence(levels, np.full(n_cards, n_points), TOK), decode_points(levels, TOK)
