@@ -7,6 +7,10 @@ Untrained weights (speed does not depend on them), all inference rules on, tempe
 without a cache must. Then seconds per hairstyle of the evaluate stage on a small build.
 For scale (issue 6): the paper's released sampler, paper config on this CPU, makes 26
 control points/s with its cache (38 ms each) and 2/s without.
+
+The floor, measured in the same run: one matrix-vector product over as many fp32 weights
+as a decoding step reads (:func:`step_weights`). At batch 1 every step streams all of
+them from memory, so no change to the sampler's Python can take a step under it.
 """
 
 from __future__ import annotations
@@ -35,6 +39,31 @@ def rate(model, cfg: SampleConfig, n_points: int, batch: int = 1) -> tuple[float
     g = generate(model, cloud, cfg)
     sec = time.perf_counter() - t0 - prefill
     return sum(x.n_tokens for x in g) / sec, g[0].n_tokens, prefill
+
+
+def step_weights(model: HairTransformer) -> int:
+    """Floats of the weights every decoding step reads in full: the transformer blocks,
+    the decoders and stop heads, the point encoder (embedding tables are gathered a row
+    at a time, and the condition is encoded once, at the prefill)."""
+    parts = [model.blocks, model.ln_f, model.dec_p, model.dec_w, model.dec_t]
+    parts += [model.mos_head, model.eos_head]
+    parts += [model.point_encoder, getattr(model, "ordinal_proj", None)]
+    return sum(p.numel() for m in parts if m is not None for p in m.parameters())
+
+
+def streaming_floor(n_floats: int, width: int = 768, repeats: int = 20) -> float:
+    """Seconds to read ``n_floats`` fp32 weights once, measured now: one matrix-vector
+    product over a matrix that size (best of ``repeats``). At batch 1 a step cannot beat
+    it, whatever its Python does."""
+    w = torch.randn(max(n_floats // width, 1), width)
+    x = torch.randn(1, width)
+    best = float("inf")
+    with torch.inference_mode():
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            torch.nn.functional.linear(x, w)
+            best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def main() -> None:
@@ -75,6 +104,13 @@ def main() -> None:
             print(
                 f"       vs the released sampler's 26 points/s: fp32 {cached / 26:.1f}x, int8 {q_rate / 26:.1f}x "
                 "(target 3x, <= 12 ms per point)"
+            )
+            n_w = step_weights(model)
+            floor = streaming_floor(n_w)
+            print(
+                f"       floor: reading the step's {4 * n_w / 1e6:.0f} MB of fp32 weights once takes "
+                f"{1000 * floor:.2f} ms now ({4 * n_w / 1e9 / floor:.1f} GB/s); the cached fp32 step "
+                f"is {1000 / cached / (1000 * floor):.2f}x that"
             )
     evaluate_seconds(args.tokens)
 

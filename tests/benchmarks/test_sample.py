@@ -1,0 +1,35 @@
+"""The sampling benchmark's floor counts the weights a decoding step really reads."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from benchmarks.sample import step_weights
+from model.config import tiny
+from model.network import HairTransformer
+from model.tokenizer import POINT
+
+
+def test_step_weights_are_those_of_the_layers_one_decoding_step_runs():
+    torch.manual_seed(0)
+    model = HairTransformer(tiny().model).eval()
+    cloud = torch.randn(1, 64, 6)
+    ran: set[nn.Module] = set()
+    with torch.inference_mode():
+        f, state = model.start(cloud)
+        hooks = [
+            m.register_forward_hook(lambda mod, *_: ran.add(mod))
+            for m in model.modules()
+            if isinstance(m, nn.Linear | nn.LayerNorm)
+        ]
+        f = model.step(state, torch.tensor([POINT]), torch.zeros(1, 5, dtype=torch.long))
+        model.stop_logits(f)
+        model.position_logits(f)
+        levels = torch.zeros(1, 5, dtype=torch.long)
+        model.width_logits(f, levels)
+        model.thickness_logits(f, levels)
+        for h in hooks:
+            h.remove()
+    assert ran, "no linear layer ran"
+    assert step_weights(model) == sum(p.numel() for m in ran for p in m.parameters())
