@@ -47,11 +47,12 @@ def step_weights(model: HairTransformer) -> int:
     at a time, and the condition is encoded once, at the prefill)."""
     parts = [model.blocks, model.ln_f, model.dec_p, model.dec_w, model.dec_t]
     parts += [model.mos_head, model.eos_head]
-    parts += [model.point_encoder, getattr(model, "ordinal_proj", None)]
+    parts += [model.point_encoder]
+    parts += [getattr(model, name, None) for name in ("ordinal_proj", "local_embed")]
     return sum(p.numel() for m in parts if m is not None for p in m.parameters())
 
 
-def streaming_floor(n_floats: int, width: int = 768, repeats: int = 20) -> float:
+def streaming_floor(n_floats: int, width: int, repeats: int = 20) -> float:
     """Seconds to read ``n_floats`` fp32 weights once, measured now: one matrix-vector
     product over a matrix that size (best of ``repeats``). At batch 1 a step cannot beat
     it, whatever its Python does."""
@@ -106,11 +107,11 @@ def main() -> None:
                 "(target 3x, <= 12 ms per point)"
             )
             n_w = step_weights(model)
-            floor = streaming_floor(n_w)
+            floor = streaming_floor(n_w, cfg.d_model)
             print(
                 f"       floor: reading the step's {4 * n_w / 1e6:.0f} MB of fp32 weights once takes "
                 f"{1000 * floor:.2f} ms now ({4 * n_w / 1e9 / floor:.1f} GB/s); the cached fp32 step "
-                f"is {1000 / cached / (1000 * floor):.2f}x that"
+                f"is {1 / cached / floor:.2f}x that"
             )
     evaluate_seconds(args.tokens)
 
