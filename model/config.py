@@ -54,6 +54,11 @@ class ModelConfig:
     #: nearest to it (0: off): where the hair surface goes on from this point, and whether
     #: it does, read straight from the condition rather than through attention
     local_neighbours: int = 0
+    #: the position decoder is a cascade too: y is decoded given x, and z given x and y
+    #: (else the three are independent given f_i). A root's distribution is a ring round
+    #: the head; the product of its three marginals puts mass, and the greedy argmax,
+    #: where no root is
+    position_cascade: bool = False
     #: in training, each hairstyle's condition is replaced by a learned null condition
     #: with this probability (0: off); sampling can then guide by the difference
     #: (classifier-free guidance, ``SampleConfig.guidance``)

@@ -20,6 +20,9 @@ the README):
 - local neighbours: each point token's input also gets the offsets and normals of its
   nearest condition points (``local_neighbours``, :meth:`HairTransformer.neighbour_features`),
   so whether and where the hair goes on from a point is read from the cloud directly;
+- a position cascade: y decoded given x, z given x and y (``position_cascade``), so a
+  multimodal position (where the next card's root is) is not the product of three
+  marginals;
 - condition dropout: a learned null condition stands in for the cloud of some training
   hairstyles (``condition_dropout``), so that sampling can be guided away from what the
   model would draw without a condition (:class:`model.sample.Guided`).
@@ -181,7 +184,12 @@ class HairTransformer(nn.Module):
         self.ln_f = nn.LayerNorm(cfg.d_model)
         h = cfg.decoder_hidden
         ordf = cfg.ordinal_frequencies if cfg.ordinal_output else 0
-        self.dec_p = Decoder(cfg.d_model, h, list(n_levels[:3]), ordf)
+        if cfg.position_cascade:
+            self.dec_p = nn.ModuleList(
+                Decoder(cfg.d_model + i * a, h, [n_levels[i]], ordf) for i in range(3)
+            )
+        else:
+            self.dec_p = Decoder(cfg.d_model, h, list(n_levels[:3]), ordf)
         self.dec_w = Decoder(cfg.d_model + 3 * a, h, [n_levels[3]], ordf)
         self.dec_t = Decoder(cfg.d_model + 4 * a, h, [n_levels[4]], ordf)
         self.mos_head = _mlp(cfg.d_model, h, 1)
@@ -291,8 +299,23 @@ class HairTransformer(nn.Module):
 
     # ------------------------------------------------------------------ heads
 
-    def position_logits(self, f: torch.Tensor) -> list[torch.Tensor]:
-        return self.dec_p(f)
+    @property
+    def position_cascade(self) -> bool:
+        return self.cfg.position_cascade
+
+    def position_logits(
+        self, f: torch.Tensor, levels: torch.Tensor | None = None, axes=(0, 1, 2)
+    ) -> list[torch.Tensor]:
+        """The logits of the position ``axes`` (of x, y, z). With ``position_cascade``
+        each axis is decoded given the levels of the axes before it in ``levels`` (..., >=2),
+        else the three are independent given ``f`` and ``levels`` is not read."""
+        if not self.cfg.position_cascade:
+            out = self.dec_p(f)
+            return [out[i] for i in axes]
+        return [
+            self.dec_p[i](f if i == 0 else torch.cat([f, self.embed_attrs(levels, i)], dim=-1))[0]
+            for i in axes
+        ]
 
     def width_logits(self, f: torch.Tensor, pos_levels: torch.Tensor) -> torch.Tensor:
         return self.dec_w(torch.cat([f, self.embed_attrs(pos_levels, 3)], dim=-1))[0]
@@ -330,7 +353,7 @@ class HairTransformer(nn.Module):
         fp = f[point]  # (P, C)
         tp = nxt[point]  # (P, 5)
         heads = [
-            *self.position_logits(fp),
+            *self.position_logits(fp, tp),
             self.width_logits(fp, tp),
             self.thickness_logits(fp, tp),
         ]

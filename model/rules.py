@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
-import torch
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
@@ -78,16 +77,6 @@ def _extrapolation_table(window: int) -> np.ndarray:
     return table
 
 
-def _top_combinations(logp: list[np.ndarray], k: int) -> np.ndarray:
-    """The k most probable (x, y, z) level combinations of one row: (k, 3)."""
-    idx = [np.argsort(lp, kind="stable")[::-1][:k] for lp in logp]
-    vx, vy, vz = (lp[i] for lp, i in zip(logp, idx, strict=True))
-    score = vx[:, None, None] + vy[None, :, None] + vz[None, None, :]
-    best = np.argsort(score.ravel(), kind="stable")[::-1][:k]
-    ix, iy, iz = np.unravel_index(best, score.shape)
-    return np.stack([idx[0][ix], idx[1][iy], idx[2][iz]], axis=1)
-
-
 class Rules:
     """Per-sequence state of the inference rules, as arrays over the batch."""
 
@@ -134,22 +123,24 @@ class Rules:
         kind[self.done] = EOS
         return kind
 
-    def verify_roots(self, xyz: np.ndarray, logits: list[torch.Tensor], kind) -> np.ndarray:
-        """Root verification of the sequences whose next point starts a card; ``logits``
-        are the (B, levels) position logits of x, y, z."""
+    def verify_roots(self, xyz: np.ndarray, candidates, kind) -> np.ndarray:
+        """Root verification of the sequences whose next point starts a card.
+        ``candidates()`` gives the (B, k, 3) most probable position levels of every
+        sequence, best first; it is called only when a root needs them."""
         cfg = self.cfg
         starts = np.nonzero((kind == POINT) & self.opening)[0]
         if not cfg.root_check or len(starts) == 0:
             return xyz
         pos = self.xyz(xyz[starts])
-        for j, i in enumerate(starts):
-            if self.trees[i].query(pos[j])[0] <= cfg.root_threshold:
-                continue
-            logp = [torch.log_softmax(lg[i], dim=-1).cpu().numpy() for lg in logits]
-            cands = _top_combinations(logp, cfg.root_candidates)
-            dist = self.trees[i].query(self.xyz(cands))[0]
+        dist = [self.trees[i].query(pos[j])[0] for j, i in enumerate(starts)]
+        far = starts[np.asarray(dist) > cfg.root_threshold]
+        if not len(far):
+            return xyz
+        cands = candidates()
+        for i in far:
+            dist = self.trees[i].query(self.xyz(cands[i]))[0]
             ok = np.nonzero(dist <= cfg.root_threshold)[0]
-            xyz[i] = cands[ok[0]] if len(ok) else cands[int(dist.argmin())]
+            xyz[i] = cands[i, ok[0]] if len(ok) else cands[i, int(dist.argmin())]
             self.events[i, EVENTS.index("root_fixed")] += 1
         return xyz
 

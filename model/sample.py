@@ -23,14 +23,16 @@ the data and stop at 100.
 
 The decoding interface a model offers (:class:`model.network.HairTransformer`):
 ``start(clouds) -> (f, state)``, ``step(state, kinds, levels) -> f``,
-``stop_logits(f) -> (mos, eos)``, ``position_logits(f)``, ``width_logits(f, levels)``,
-``thickness_logits(f, levels)`` and ``cfg.tokenizer``.
+``stop_logits(f) -> (mos, eos)``, ``position_logits(f, levels, axes)``,
+``width_logits(f, levels)``, ``thickness_logits(f, levels)``, ``position_cascade`` (whether
+an axis' logits depend on the levels of the axes before it) and ``cfg.tokenizer``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import logging
 from dataclasses import dataclass
@@ -124,8 +126,13 @@ class Guided:
         mos, eos = self.model.stop_logits(f)
         return self._mix(mos), self._mix(eos)
 
-    def position_logits(self, f: torch.Tensor) -> list[torch.Tensor]:
-        return [self._mix(lg) for lg in self.model.position_logits(f)]
+    @property
+    def position_cascade(self) -> bool:
+        return self.model.position_cascade
+
+    def position_logits(self, f: torch.Tensor, levels=None, axes=(0, 1, 2)) -> list[torch.Tensor]:
+        twice = None if levels is None else self._twice(levels)
+        return [self._mix(lg) for lg in self.model.position_logits(f, twice, axes)]
 
     def width_logits(self, f: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
         return self._mix(self.model.width_logits(f, self._twice(levels)))
@@ -166,6 +173,7 @@ def generate(
     root_cfg = None
     if cfg.root_temperature is not None and cfg.root_temperature != cfg.temperature:
         root_cfg = dataclasses.replace(cfg, temperature=cfg.root_temperature)
+    groups = [(0,), (1,), (2,)] if model.position_cascade else [(0, 1, 2)]
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
     levels = torch.zeros((b, 5), dtype=torch.long, device=device)
@@ -180,14 +188,19 @@ def generate(
         mos_l, eos_l = model.stop_logits(f)
         mos_p = torch.sigmoid(mos_l.float()).cpu().numpy()
         eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
-        pos = [lg.float() for lg in model.position_logits(f)]
-        xyz = torch.stack([_pick(lg, cfg, gen) for lg in pos], dim=1).cpu().numpy()  # (B, 3)
-        if root_cfg is not None and rules.opening.any():
-            drawn = torch.stack([_pick(lg, root_cfg, gen) for lg in pos], dim=1).cpu().numpy()
-            xyz[rules.opening] = drawn[rules.opening]
-        kind = rules.kinds(mos_p, eos_p)
-        xyz = rules.verify_roots(xyz, pos, kind)
         levels.zero_()
+        drawn = None
+        if root_cfg is not None and rules.opening.any():
+            drawn = torch.from_numpy(rules.opening).to(device)
+        for axes in groups:  # x, y, z: at once, or one after another (position_cascade)
+            for a, lg in zip(axes, model.position_logits(f, levels, axes), strict=True):
+                levels[:, a] = _pick(lg.float(), cfg, gen)
+                if drawn is not None:
+                    root = _pick(lg.float(), root_cfg, gen)
+                    levels[:, a] = torch.where(drawn, root, levels[:, a])
+        kind = rules.kinds(mos_p, eos_p)
+        candidates = functools.partial(root_candidates, model, f, cfg.root_candidates)
+        xyz = rules.verify_roots(levels[:, :3].cpu().numpy(), candidates, kind)
         levels[:, :3] = torch.from_numpy(xyz).to(device)
         levels[:, 3] = _pick(model.width_logits(f, levels).float(), cfg, gen)
         levels[:, 4] = _pick(model.thickness_logits(f, levels).float(), cfg, gen)
@@ -209,6 +222,24 @@ def generate(
         ended = "eos" if rules.done[i] else "max_tokens"
         out.append(_decode(cards, tok, cfg, int(n_tokens[i]), events, ended))
     return out
+
+
+def root_candidates(model, f: torch.Tensor, k: int) -> np.ndarray:
+    """(B, k, 3): the k most probable (x, y, z) level combinations of every row, by a beam
+    of width k over x, then y, then z. Exact when the axes are independent given f (an
+    (x, y) outside the best k pairs has k better pairs with the same z); with
+    ``position_cascade``, the beam's approximation of the joint."""
+    b = f.shape[0] // 2 if isinstance(model, Guided) else f.shape[0]
+    levels = torch.zeros((b, 1, 5), dtype=torch.long, device=f.device)
+    score = torch.zeros((b, 1), device=f.device)
+    for a in range(3):
+        m = levels.shape[1]  # Guided's halves stay in their order when repeated
+        lg = model.position_logits(f.repeat_interleave(m, dim=0), levels.flatten(0, 1), (a,))[0]
+        logp = lg.float().log_softmax(-1).view(b, m, -1)
+        score, best = (score[..., None] + logp).flatten(1).topk(k, dim=1)
+        levels = levels.gather(1, (best // logp.shape[-1])[..., None].expand(-1, -1, 5)).clone()
+        levels[:, :, a] = best % logp.shape[-1]
+    return levels[:, :, :3].cpu().numpy()
 
 
 def card_prefix(seq: TokenSequence, n_cards: int) -> TokenSequence:

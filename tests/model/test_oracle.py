@@ -71,8 +71,10 @@ class Oracle:
         out[torch.arange(len(kind)), torch.from_numpy(levels[:, attribute])] = SURE
         return out
 
-    def position_logits(self, f):
-        return [self._one_hot(f, a) for a in range(3)]
+    position_cascade = False
+
+    def position_logits(self, f, levels=None, axes=(0, 1, 2)):
+        return [self._one_hot(f, a) for a in axes]
 
     def width_logits(self, f, levels):
         return self._one_hot(f, 3)

@@ -12,7 +12,7 @@ import trimesh
 
 from model.config import tiny
 from model.network import HairTransformer
-from model.sample import Guided, SampleConfig, card_prefix, generate
+from model.sample import Guided, SampleConfig, card_prefix, generate, root_candidates
 from model.tokenizer import (
     POINT,
     TokenizerConfig,
@@ -25,10 +25,12 @@ from model.tokenizer import (
 TOK = TokenizerConfig()
 
 
-@pytest.mark.parametrize("local_neighbours", [0, 8])
-def test_cached_equals_uncached_at_temperature_zero(local_neighbours):
+@pytest.mark.parametrize(("local_neighbours", "cascade"), [(0, False), (8, False), (0, True)])
+def test_cached_equals_uncached_at_temperature_zero(local_neighbours, cascade):
     torch.manual_seed(0)
-    model_cfg = dataclasses.replace(tiny().model, local_neighbours=local_neighbours)
+    model_cfg = dataclasses.replace(
+        tiny().model, local_neighbours=local_neighbours, position_cascade=cascade
+    )
     model = HairTransformer(model_cfg).eval()
     cloud = torch.randn(2, 64, 6)
     cfg = SampleConfig(temperature=0.0, max_tokens=40, root_check=False)
@@ -59,10 +61,11 @@ class Scripted(HairTransformer):
         on = self.eos_from is not None and int(f[0, 0]) >= self.eos_from
         return mos, torch.full((f.shape[0],), 9.0 if on else -9.0)
 
-    def position_logits(self, f):
+    def position_logits(self, f, levels=None, axes=(0, 1, 2)):
         xyz = self.path(int(f[0, 0]))
         out = []
-        for axis, name in enumerate("xyz"):
+        for axis in axes:
+            name = "xyz"[axis]
             pw = TOK.attribute(name)
             lg = torch.full((f.shape[0], pw.n_levels), -20.0)
             lg[:, int(discretize(np.array([xyz[axis]]), edges=pw.edges, levels=pw.levels)[0])] = 5.0
@@ -310,3 +313,69 @@ def test_prefix_cards_are_kept_and_the_model_goes_on_from_them():
     assert whole.ended == "eos" and whole.card_length.tolist() == [6] * 12
     np.testing.assert_allclose(whole.points, values[:, :3])
     assert not any(whole.events.values())
+
+
+def _brute_top(logps, k):
+    """The k best (x, y, z) of independent axes by full enumeration of each axis' top k."""
+    idx = [lp.topk(k).indices for lp in logps]
+    score = (
+        logps[0][idx[0]][:, None, None]
+        + logps[1][idx[1]][None, :, None]
+        + logps[2][idx[2]][None, None, :]
+    )
+    best = score.flatten().topk(k).indices
+    ix, iy, iz = np.unravel_index(best.numpy(), score.shape)
+    return np.stack([idx[0][ix], idx[1][iy], idx[2][iz]], axis=1)
+
+
+def test_root_candidates_are_the_best_combinations_of_independent_axes():
+    torch.manual_seed(0)
+    model = HairTransformer(tiny().model).eval()
+    f = torch.randn(3, tiny().model.d_model)
+    with torch.no_grad():
+        got = root_candidates(model, f, 10)
+        logps = [lg.log_softmax(-1) for lg in model.position_logits(f)]
+    assert got.shape == (3, 10, 3)
+    for i in range(3):
+        np.testing.assert_array_equal(got[i], _brute_top([lp[i] for lp in logps], 10))
+
+
+def test_position_cascade_decodes_each_axis_given_the_ones_before():
+    torch.manual_seed(0)
+    model = HairTransformer(dataclasses.replace(tiny().model, position_cascade=True)).eval()
+    f = torch.randn(2, tiny().model.d_model)
+    a = torch.tensor([[10, 20, 30, 0, 0], [10, 20, 30, 0, 0]])
+    b = torch.tensor([[10, 21, 31, 0, 0], [11, 20, 31, 0, 0]])
+    with torch.no_grad():
+        la, lb = model.position_logits(f, a), model.position_logits(f, b)
+    assert torch.equal(la[0], lb[0])  # x depends on f alone
+    assert torch.equal(la[1][0], lb[1][0]) and not torch.equal(la[1][1], lb[1][1])  # y on x
+    assert not torch.equal(la[2][0], lb[2][0])  # z on y
+    # the beam's candidates are ordered by their joint log-probability, all distinct
+    with torch.no_grad():
+        cands = torch.from_numpy(root_candidates(model, f, 10))
+        for i in range(2):
+            lv = torch.zeros((10, 5), dtype=torch.long)
+            lv[:, :3] = cands[i]
+            logp = [lg.log_softmax(-1) for lg in model.position_logits(f[i].expand(10, -1), lv)]
+            joint = sum(lp.gather(1, lv[:, j : j + 1])[:, 0] for j, lp in enumerate(logp))
+            assert torch.all(joint[:-1] >= joint[1:] - 1e-5)
+            assert len({tuple(c) for c in cands[i].tolist()}) == 10
+
+
+def test_greedy_cascade_takes_each_axis_argmax_given_the_axes_before():
+    torch.manual_seed(0)
+    model = HairTransformer(dataclasses.replace(tiny().model, position_cascade=True)).eval()
+    cloud = torch.randn(1, 64, 6)
+    cfg = SampleConfig(
+        temperature=0.0, max_tokens=12, root_check=False, mos=False, spline_stop=False
+    )
+    g = generate(model, cloud, cfg)[0]
+    lv = torch.from_numpy(encode_points(g.points, g.width, g.thickness, TOK))
+    with torch.no_grad():
+        f, state = model.start(cloud)
+        for k in range(len(lv)):
+            for axis in range(3):
+                (lg,) = model.position_logits(f, lv[k][None], (axis,))
+                assert int(lg.argmax()) == int(lv[k, axis]), (k, axis)
+            f = model.step(state, torch.tensor([POINT]), lv[k][None])
