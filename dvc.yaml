@@ -337,6 +337,7 @@ stages:
 plots:
 - plots/stats/histograms.png
 - data/evaluate/contact_sheet.png
+- data/evaluate/roots.png
 - hist_x:
     y:
       plots/stats/hist_x.csv: count

@@ -5,7 +5,7 @@
 
 Writes under ``$OUT`` (or ``--out``): ``gpu_run.json`` (machine, timings, tokens/s,
 model FLOPs utilization, the evaluation's metrics), ``history.json``, ``metrics.json``
-and ``contact_sheet.png`` of the evaluation.
+and ``contact_sheet.png`` and ``roots.png`` of the evaluation.
 
 MFU counts the FLOPs of one real training step with ``torch.utils.flop_counter`` (matrix
 products and attention, forward and backward), times the steps per second reached, over
@@ -157,7 +157,7 @@ def main() -> None:
     )
     report["evaluate_s"] = time.perf_counter() - t0
     report["evaluation"] = ev
-    for name in ("metrics.json", "contact_sheet.png"):
+    for name in ("metrics.json", "contact_sheet.png", "roots.png"):
         if (work / "eval" / name).exists():
             shutil.copy(work / "eval" / name, out / name)
     shutil.copy(work / "model" / "history.json", out / "history.json")

@@ -12,7 +12,7 @@ cloud by Chamfer distance, and the representation's own round trip (``floor``). 
 is the unigram cross-entropy: per-attribute level frequencies of the training split,
 scored on the validation split like the model's ``val_ce``.
 
-Writes the contact sheet and the training curve (``--docs``, default docs/) and prints,
+Writes the contact sheet, the roots seen from above and the training curve (``--docs``, default docs/) and prints,
 as its last line, one JSON object with the figures the README quotes. ``val_ce_shuffled``
 is the validation CE with every hairstyle given another one's cloud: the gap to ``val_ce``
 is what the model takes from its condition.
@@ -166,6 +166,7 @@ def main() -> None:
     docs = Path(args.docs)
     docs.mkdir(parents=True, exist_ok=True)
     shutil.copy(CACHE / "learn-eval" / "contact_sheet.png", docs / "learn_contact_sheet.png")
+    shutil.copy(CACHE / "learn-eval" / "roots.png", docs / "learn_roots.png")
     plot_curve(history, unigram, docs / "learn_curve.png")
     med = {m: ev[m]["chamfer"]["median"] for m in ("model", "random_train", "retrieval", "floor")}
     print(

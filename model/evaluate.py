@@ -14,7 +14,9 @@ For every test hairstyle (the first ``max_hairstyles`` of the split, in shard or
   variants for the model, cards predicted vs true and how each sequence ended.
 Writes ``metrics.json`` (means and medians per method, the EOS rate, the median ratio of
 predicted to true cards, failure counts, timing), ``per_hairstyle.parquet`` and
-``contact_sheet.png`` (truth, model, retrieval, random, each card its own colour).
+``contact_sheet.png`` (truth, model, retrieval, random, each card its own colour) and
+``roots.png`` (where the truth's and the model's cards start, seen from above, in
+sequence order).
 """
 
 from __future__ import annotations
@@ -143,7 +145,7 @@ def evaluate(
     clouds = [find_cloud(cloud_dir, h.ident.hairstyle_id) for h in tests]
     generated, seconds = _generate_all(model, tests, clouds, tcfg.model.condition.n_points, cfg)
     pool = train_pool(cloud_dir, seed=cfg.seed)
-    rows, sheet, failures = [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
+    rows, sheet, roots, failures = [], [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
     for h, cloud, g in zip(tests, clouds, generated, strict=True):
         seed = seed_of(h.ident.hairstyle_id, cfg.seed)
         orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
@@ -191,6 +193,9 @@ def evaluate(
         if len(sheet) < SHEET_ROWS:
             picked = {k: find_hairstyle(shard_dir, v) for k, v in picks.items()}
             sheet.append(_sheet_row(h, pred, picked))
+            name = h.ident.source.rsplit("/", 1)[-1]
+            drawn = [("truth", h.points, h.card_length), ("model", pred.points, pred.card_length)]
+            roots.append((name, cloud[:, :3], drawn))
     table = (
         pa.Table.from_pylist(rows)
         if rows
@@ -200,9 +205,10 @@ def evaluate(
     metrics = summarize(rows, failures, seconds)
     write_json(metrics, out / "metrics.json")
     if sheet:
-        from pipeline.render import render_grid
+        from pipeline.render import render_grid, render_roots
 
         render_grid(sheet, out / "contact_sheet.png")
+        render_roots(roots, out / "roots.png")
     return metrics
 
 

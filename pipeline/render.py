@@ -155,6 +155,43 @@ def render_grid(rows: Sequence[Sequence[tuple | None]], out: str | Path, *, dpi:
     return save_figure(fig, out, dpi)
 
 
+def render_roots(rows: Sequence[tuple], out: str | Path, *, dpi: int = 70) -> Path:
+    """Where cards start, seen from above: one column per hairstyle, ``(label, cloud,
+    [(name, points, card_length), ...])``, one row per hairstyle drawn, each card's root
+    coloured by its place in the sequence over the cloud in grey. Written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n_rows = max(len(r[2]) for r in rows)
+    fig, axes = plt.subplots(
+        n_rows, len(rows), figsize=(3.0 * len(rows), 3.0 * n_rows), squeeze=False
+    )
+    for c, (label, cloud, drawn) in enumerate(rows):
+        for r in range(n_rows):
+            ax = axes[r, c]
+            ax.set_aspect("equal")
+            ax.tick_params(labelsize=6)
+            ax.set_xlabel("x", fontsize=6)
+            ax.set_ylabel("z (toward the face)", fontsize=6)
+            ax.scatter(cloud[::4, 0], cloud[::4, 2], s=0.5, c="0.85")
+            if r >= len(drawn):
+                continue
+            name, points, card_length = drawn[r]
+            starts = np.concatenate([[0], np.cumsum(card_length)[:-1]]).astype(np.int64)
+            roots = points[starts] if len(points) else np.zeros((0, 3))
+            ax.plot(roots[:, 0], roots[:, 2], lw=0.4, c="k")
+            ax.scatter(roots[:, 0], roots[:, 2], c=np.arange(len(roots)), cmap="viridis", s=8)
+            ax.set_title(
+                f"{label}: {name} ({len(roots)} roots)"
+                if r == 0
+                else f"{name} ({len(roots)} roots)",
+                fontsize=7,
+            )
+    return save_figure(fig, Path(out), dpi)
+
+
 #: thumbnail views: (label, horizontal axis, vertical axis, depth axis toward the viewer)
 THUMB_VIEWS = (("front", 0, 1, 2), ("side", 2, 1, 0))
 

@@ -207,6 +207,7 @@ def test_sample_and_evaluate_cli(built, tmp_path):
     assert metrics["floor"]["chamfer"]["median"] < metrics["random_train"]["chamfer"]["median"]
     assert set(metrics["model_beats"]) == {"random_train", "retrieval"}
     assert (ev / "per_hairstyle.parquet").exists()
+    assert (ev / "contact_sheet.png").exists() and (ev / "roots.png").exists()
 
 
 def _guided_model() -> HairTransformer:
