@@ -57,7 +57,7 @@ class ModelConfig:
     #: the position decoder is a cascade too: y is decoded given x, and z given x and y
     #: (else the three are independent given f_i). A root's distribution is a ring round
     #: the head; the product of its three marginals puts mass, and the greedy argmax,
-    #: where no root is
+    #: where no root is. On in every preset (README: Chamfer 0.0085 against 0.0105-0.0214)
     position_cascade: bool = False
     #: in training, each hairstyle's condition is replaced by a learned null condition
     #: with this probability (0: off); sampling can then guide by the difference
@@ -142,6 +142,7 @@ def tiny() -> TrainConfig:
         global_condition=True,
         ordinal_output=True,
         card_structure=True,
+        position_cascade=True,
         condition=ConditionConfig(
             n_latents=32, width=128, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=1024
         ),
@@ -171,6 +172,7 @@ def small() -> TrainConfig:
         global_condition=True,
         ordinal_output=True,
         card_structure=True,
+        position_cascade=True,
         condition=ConditionConfig(
             n_latents=64, width=192, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=2048
         ),
@@ -199,6 +201,7 @@ def paper() -> TrainConfig:
         global_condition=True,
         ordinal_output=True,
         card_structure=True,
+        position_cascade=True,
         condition=ConditionConfig(
             n_latents=256, width=768, n_heads=12, n_self_layers=4, n_frequencies=8, n_points=4096
         ),

@@ -25,8 +25,8 @@ def test_step_weights_are_those_of_the_layers_one_decoding_step_runs():
         ]
         f = model.step(state, torch.tensor([POINT]), torch.zeros(1, 5, dtype=torch.long))
         model.stop_logits(f)
-        model.position_logits(f)
         levels = torch.zeros(1, 5, dtype=torch.long)
+        model.position_logits(f, levels)
         model.width_logits(f, levels)
         model.thickness_logits(f, levels)
         for h in hooks:

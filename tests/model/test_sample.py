@@ -274,7 +274,8 @@ def test_root_temperature_draws_the_roots_only():
         f, state = model.start(cloud[:1])
         for k in range(len(lv) - 1):
             f = model.step(state, torch.tensor([POINT]), lv[k][None])
-            best = [int(lg.argmax()) for lg in model.position_logits(f)]
+            # (each axis given the ones before it, when the decoder cascades)
+            best = [int(lg.argmax()) for lg in model.position_logits(f, lv[k + 1][None])]
             assert best == lv[k + 1, :3].tolist(), k
 
 
@@ -331,7 +332,7 @@ def _brute_top(logps, k):
 
 def test_root_candidates_are_the_best_combinations_of_independent_axes():
     torch.manual_seed(0)
-    model = HairTransformer(tiny().model).eval()
+    model = HairTransformer(dataclasses.replace(tiny().model, position_cascade=False)).eval()
     f = torch.randn(3, tiny().model.d_model)
     with torch.no_grad():
         got = root_candidates(model, f, 10)
