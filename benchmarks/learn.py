@@ -12,10 +12,10 @@ cloud by Chamfer distance, and the representation's own round trip (``floor``). 
 is the unigram cross-entropy: per-attribute level frequencies of the training split,
 scored on the validation split like the model's ``val_ce``.
 
-Writes the contact sheet, the roots seen from above and the training curve (``--docs``, default docs/) and prints,
-as its last line, one JSON object with the figures the README quotes. ``val_ce_shuffled``
-is the validation CE with every hairstyle given another one's cloud: the gap to ``val_ce``
-is what the model takes from its condition.
+Writes the contact sheet, the roots seen from above and the training curve (``--docs``,
+default docs/) and prints, as its last line, one JSON object with the figures the README
+quotes. ``val_ce_shuffled`` is the validation CE with every hairstyle given another one's
+cloud: the gap to ``val_ce`` is what the model takes from its condition.
 
 ``--reuse-model`` skips training and scores the model the last run left in .bench/ (with
 ``--sample``, under other sampling rules): the same figures for the same weights.

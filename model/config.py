@@ -57,7 +57,8 @@ class ModelConfig:
     #: the position decoder is a cascade too: y is decoded given x, and z given x and y
     #: (else the three are independent given f_i). A root's distribution is a ring round
     #: the head; the product of its three marginals puts mass, and the greedy argmax,
-    #: where no root is. On in every preset (README: Chamfer 0.0085 against 0.0105-0.0214)
+    #: where no root is. On in every preset (README: 30-minute Chamfer 0.0085 and 0.0112
+    #: with it, 0.0105 and 0.0214 without)
     position_cascade: bool = False
     #: in training, each hairstyle's condition is replaced by a learned null condition
     #: with this probability (0: off); sampling can then guide by the difference

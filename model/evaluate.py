@@ -193,9 +193,8 @@ def evaluate(
         if len(sheet) < SHEET_ROWS:
             picked = {k: find_hairstyle(shard_dir, v) for k, v in picks.items()}
             sheet.append(_sheet_row(h, pred, picked))
-            name = h.ident.source.rsplit("/", 1)[-1]
             drawn = [("truth", h.points, h.card_length), ("model", pred.points, pred.card_length)]
-            roots.append((name, cloud[:, :3], drawn))
+            roots.append((_source_name(h), cloud[:, :3], drawn))
     table = (
         pa.Table.from_pylist(rows)
         if rows
@@ -212,6 +211,11 @@ def evaluate(
     return metrics
 
 
+def _source_name(h: rec.Hairstyle) -> str:
+    """The file name of a hairstyle's source character."""
+    return h.ident.source.rsplit("/", 1)[-1]
+
+
 def _sheet_row(truth: rec.Hairstyle, pred: rec.Hairstyle, picks: dict) -> list:
     """Truth (front, side), model (front, side), retrieval and random (front)."""
 
@@ -221,7 +225,7 @@ def _sheet_row(truth: rec.Hairstyle, pred: rec.Hairstyle, picks: dict) -> list:
         m = build_mesh(h.points, h.width, h.thickness, h.card_length)
         return (f"{label} ({len(h.card_length)} cards)", m.vertices, m.faces, m.face_card, view)
 
-    name = truth.ident.source.rsplit("/", 1)[-1]
+    name = _source_name(truth)
     return [
         cell(f"{name}: truth", truth, "front"),
         cell("truth", truth, "side"),

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.arrays import card_offsets
 from pipeline.io import atomic_path
 
 #: view name -> (right axis, up axis, towards-viewer axis) as signed axis vectors
@@ -179,8 +180,7 @@ def render_roots(rows: Sequence[tuple], out: str | Path, *, dpi: int = 70) -> Pa
             if r >= len(drawn):
                 continue
             name, points, card_length = drawn[r]
-            starts = np.concatenate([[0], np.cumsum(card_length)[:-1]]).astype(np.int64)
-            roots = points[starts] if len(points) else np.zeros((0, 3))
+            roots = points[card_offsets(card_length)] if len(card_length) else np.zeros((0, 3))
             ax.plot(roots[:, 0], roots[:, 2], lw=0.4, c="k")
             ax.scatter(roots[:, 0], roots[:, 2], c=np.arange(len(roots)), cmap="viridis", s=8)
             ax.set_title(
