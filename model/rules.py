@@ -29,6 +29,13 @@ class SampleConfig:
     #: ``temperature`` (None: the same). Greedy roots pile up: the most probable next root
     #: is where the cards so far already are
     root_temperature: float | None = None
+    #: candidates decoded per cloud (1: off). Candidate 0 is decoded as configured; the
+    #: others draw every card's root at ``explore_temperature``, everything else as
+    #: configured. The candidate whose mesh lies nearest the input cloud (the Chamfer
+    #: distance of surface samples) is kept: what the retrieval baseline does with
+    #: training hairstyles, done with the model's own. Costs ``best_of`` x the decoding
+    best_of: int = 1
+    explore_temperature: float = 1.0
     seed: int = 0
     use_cache: bool = True
     max_tokens: int = 8192

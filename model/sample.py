@@ -10,6 +10,8 @@ each switchable:
   replaced by the first of the 10 most probable xyz combinations within 0.03 (else the
   nearest of them);
 - classifier-free guidance (``guidance``, :class:`Guided`), off by default;
+- best of K (``best_of``, off by default): K candidates per cloud, the one nearest the
+  cloud kept;
 - length normalization: a card stops at ``hard_stop`` points; a card of more than
   ``resample_over`` points is resampled to ``resample_to`` by a cubic spline (in the
   output; the model's context keeps the points it generated, so that all sequences of a
@@ -43,9 +45,12 @@ import torch
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
+from model.metrics import chamfer
 from model.network import HairTransformer
 from model.rules import EVENTS, Rules, SampleConfig
 from model.tokenizer import EOS, MOS, POINT, TokenSequence, level_values
+from pipeline.cards import build_mesh
+from pipeline.surface import sample_points
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +77,10 @@ class Generated:
     events: dict
     #: how the sequence ended: "eos" or "max_tokens"
     ended: str = "max_tokens"
+    #: with ``SampleConfig.best_of``: which candidate was kept (0: the one decoded as
+    #: configured), and its Chamfer distance to the input cloud
+    candidate: int = 0
+    fit: float | None = None
 
 
 def resample_card(values: np.ndarray, n: int) -> np.ndarray:
@@ -141,6 +150,10 @@ class Guided:
         return self._mix(self.model.thickness_logits(f, self._twice(levels)))
 
 
+#: surface points of a candidate and of its input cloud compared by ``best_of``
+FIT_POINTS = 2000
+
+
 @torch.inference_mode()
 def generate(
     model: HairTransformer,
@@ -155,12 +168,60 @@ def generate(
     Parameters
     ----------
     clouds : (B, N, 6) float tensor, points and normals fed to the encoder
-    input_points : per sample (n, 3) arrays for root verification (default: the clouds)
+    input_points : per sample (n, 3) arrays for root verification and ``best_of``
+        (default: the clouds)
     prefix : per sample, tokens that follow SOS whatever the model says (teacher
         forcing, e.g. a hairstyle's first true cards; :func:`card_prefix`); the rules'
         events count only the tokens decoded after it
     """
     cfg = cfg or SampleConfig()
+    pts_in = input_points or [c[:, :3].float().cpu().numpy() for c in clouds]
+    k = cfg.best_of
+    if k <= 1:
+        return _decode_batch(model, clouds, cfg, pts_in, prefix, None)
+    b = clouds.shape[0]
+
+    def each_k(xs):
+        return [x for x in xs for _ in range(k)]
+
+    explore = np.arange(b * k) % k != 0
+    cands = _decode_batch(
+        model,
+        clouds.repeat_interleave(k, 0),
+        cfg,
+        each_k(pts_in),
+        each_k(prefix) if prefix else None,
+        explore,
+    )
+    out = []
+    for i in range(b):
+        group = cands[i * k : (i + 1) * k]
+        fits = [cloud_fit(g, pts_in[i], cfg.seed) for g in group]
+        j = int(np.argmin(fits))
+        out.append(dataclasses.replace(group[j], candidate=j, fit=fits[j]))
+    return out
+
+
+def cloud_fit(g: Generated, cloud: np.ndarray, seed: int) -> float:
+    """Chamfer distance between ``FIT_POINTS`` surface points of a generated hairstyle's
+    mesh and as many points of the input cloud (inf without cards)."""
+    if not len(g.card_length):
+        return float("inf")
+    mesh = build_mesh(g.points, g.width, g.thickness, g.card_length)
+    pts = sample_points(mesh.vertices, mesh.faces, FIT_POINTS, seed)
+    rng = np.random.default_rng(seed)
+    ref = (
+        cloud
+        if len(cloud) <= FIT_POINTS
+        else cloud[rng.choice(len(cloud), FIT_POINTS, replace=False)]
+    )
+    return chamfer(pts, ref)
+
+
+@torch.inference_mode()
+def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> list[Generated]:
+    """One hairstyle per row; rows where ``explore`` is set draw their roots at
+    ``cfg.explore_temperature``."""
     model.eval()
     if cfg.guidance != 1.0:
         model = Guided(model, cfg.guidance)
@@ -168,11 +229,16 @@ def generate(
     device = clouds.device
     b = clouds.shape[0]
     gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
-    pts_in = input_points or [c[:, :3].float().cpu().numpy() for c in clouds]
     rules = Rules(b, cfg, tok, [cKDTree(p) for p in pts_in])
-    root_cfg = None
-    if cfg.root_temperature is not None and cfg.root_temperature != cfg.temperature:
-        root_cfg = dataclasses.replace(cfg, temperature=cfg.root_temperature)
+    # each row's root temperature, and the configs of those that differ from cfg's
+    root_t = np.full(b, cfg.temperature if cfg.root_temperature is None else cfg.root_temperature)
+    if explore is not None:
+        root_t[explore] = cfg.explore_temperature
+    root_cfgs = [
+        (torch.from_numpy(root_t == t).to(device), dataclasses.replace(cfg, temperature=float(t)))
+        for t in np.unique(root_t)
+        if t != cfg.temperature
+    ]
     groups = [(0,), (1,), (2,)] if model.position_cascade else [(0, 1, 2)]
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
@@ -189,15 +255,15 @@ def generate(
         mos_p = torch.sigmoid(mos_l.float()).cpu().numpy()
         eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
         levels.zero_()
-        drawn = None
-        if root_cfg is not None and rules.opening.any():
-            drawn = torch.from_numpy(rules.opening).to(device)
+        drawn = []
+        if root_cfgs and rules.opening.any():
+            opening = torch.from_numpy(rules.opening).to(device)
+            drawn = [(rows & opening, rc) for rows, rc in root_cfgs]
         for axes in groups:  # x, y, z: at once, or one after another (position_cascade)
             for a, lg in zip(axes, model.position_logits(f, levels, axes), strict=True):
                 levels[:, a] = _pick(lg.float(), cfg, gen)
-                if drawn is not None:
-                    root = _pick(lg.float(), root_cfg, gen)
-                    levels[:, a] = torch.where(drawn, root, levels[:, a])
+                for rows, rc in drawn:
+                    levels[:, a] = torch.where(rows, _pick(lg.float(), rc, gen), levels[:, a])
         kind = rules.kinds(mos_p, eos_p)
         candidates = functools.partial(root_candidates, model, f, cfg.root_candidates)
         xyz = rules.verify_roots(levels[:, :3].cpu().numpy(), candidates, kind)
@@ -321,6 +387,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-cache", action="store_true")
     ap.add_argument("--int8", action="store_true", help="int8 linear weights (faster on a CPU)")
     ap.add_argument("--max-tokens", type=int, default=SampleConfig.max_tokens)
+    ap.add_argument(
+        "--best-of", type=int, default=1, help="decode K candidates, keep the nearest the cloud"
+    )
     args = ap.parse_args(argv)
     model, tcfg, _ = checkpoint.load(args.checkpoint)
     if args.int8:
@@ -333,6 +402,7 @@ def main(argv: list[str] | None = None) -> int:
         seed=args.seed,
         use_cache=not args.no_cache,
         max_tokens=args.max_tokens,
+        best_of=args.best_of,
     )
     g = generate(model, torch.from_numpy(cloud)[None], scfg)[0]
     h = to_hairstyle(g)

@@ -12,7 +12,15 @@ import trimesh
 
 from model.config import tiny
 from model.network import HairTransformer
-from model.sample import Guided, SampleConfig, card_prefix, generate, root_candidates
+from model.sample import (
+    Guided,
+    SampleConfig,
+    _decode_batch,
+    card_prefix,
+    cloud_fit,
+    generate,
+    root_candidates,
+)
 from model.tokenizer import (
     POINT,
     TokenizerConfig,
@@ -381,3 +389,33 @@ def test_greedy_cascade_takes_each_axis_argmax_given_the_axes_before():
                 (lg,) = model.position_logits(f, lv[k][None], (axis,))
                 assert int(lg.argmax()) == int(lv[k, axis]), (k, axis)
             f = model.step(state, torch.tensor([POINT]), lv[k][None])
+
+
+def test_best_of_keeps_the_candidate_nearest_the_cloud():
+    torch.manual_seed(0)
+    model = HairTransformer(tiny().model).eval()
+    cloud = torch.rand(2, 64, 6) - 0.5
+    pts = [c[:, :3].numpy() for c in cloud]
+    plain_cfg = SampleConfig(
+        temperature=0.0, max_tokens=60, root_check=False, mos=False, spline_stop=False
+    )
+    cfg = dataclasses.replace(plain_cfg, best_of=3, explore_temperature=5.0)
+    plain = generate(model, cloud, plain_cfg)
+    # the candidates: row 0 of each cloud decoded as configured, rows 1-2 with drawn roots
+    cands = _decode_batch(
+        model,
+        cloud.repeat_interleave(3, 0),
+        cfg,
+        [p for p in pts for _ in range(3)],
+        None,
+        np.arange(6) % 3 != 0,
+    )
+    for i in range(2):
+        np.testing.assert_array_equal(cands[3 * i].points, plain[i].points)
+        roots = {tuple(c.points[0]) for c in cands[3 * i : 3 * i + 3]}
+        assert len(roots) > 1
+    best = generate(model, cloud, cfg)
+    for i, g in enumerate(best):
+        fits = [cloud_fit(c, pts[i], cfg.seed) for c in cands[3 * i : 3 * i + 3]]
+        assert g.fit == min(fits) == fits[g.candidate]
+        np.testing.assert_array_equal(g.points, cands[3 * i + g.candidate].points)
