@@ -172,7 +172,7 @@ def main() -> None:
     print(
         f"build {built:.0f} s, train {metrics['seconds'] / 60:.1f} min "
         f"({metrics['steps']} steps), sampling + scoring {sampled:.0f} s; "
-        f"failures {ev['failures']}"
+        f"failures {ev['failures']}; best_of kept another candidate for {ev['explored_kept']}"
     )
     print(
         json.dumps(

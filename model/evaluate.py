@@ -164,6 +164,9 @@ def evaluate(
             "points_pred": len(g.points),
             "tokens": g.n_tokens,
             "ended": g.ended,
+            # with SampleConfig.best_of: the candidate kept and its Chamfer to the cloud
+            "candidate": g.candidate,
+            "fit": g.fit,
             **{f"{k}_id": v for k, v in picks.items()},
             "tokens_per_triangle": (len(h.points) + len(h.card_length) + 1) / n_tris
             if n_tris
@@ -249,6 +252,8 @@ def summarize(rows: list[dict], failures: dict, seconds: float) -> dict:
         "failures": failures,
         "seconds_per_hairstyle": seconds / max(n, 1),
         "eos_rate": float(np.mean([r["ended"] == "eos" for r in rows])) if n else None,
+        # with SampleConfig.best_of: how many kept another candidate than the plain one
+        "explored_kept": int(sum(r.get("candidate", 0) > 0 for r in rows)),
         "cards_ratio": float(np.median([r["cards_pred"] / r["cards_true"] for r in rows]))
         if n
         else None,
