@@ -21,6 +21,8 @@ cloud: the gap to ``val_ce`` is what the model takes from its condition.
 ``--sample``, under other sampling rules): the same figures for the same weights.
 ``--prefix-cards K`` gives every test hairstyle's first K true cards and lets the model
 generate the rest: how much of the error lies in how a hairstyle starts.
+``--sample '{"best_of": 4}'`` decodes 4 candidates per cloud and keeps the one nearest
+the cloud (``SampleConfig.best_of``); the default stays greedy, which the issue scores.
 """
 
 from __future__ import annotations
