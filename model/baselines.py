@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 import schemas
+from model.metrics import subsample
 from pipeline import records as rec
 from pipeline.layout import cloud_files
 
@@ -41,7 +42,7 @@ class TrainPool:
 
     def nearest(self, query: np.ndarray, seed: int = 0) -> str:
         """Id of the training hairstyle of least Chamfer distance to ``query`` (n, 3)."""
-        q = _subsample(query, SEARCH_POINTS, seed)
+        q = subsample(query, SEARCH_POINTS, np.random.default_rng(seed))
         tree = cKDTree(q)
         best, best_d = None, np.inf
         for hid, pts, t in zip(self.ids, self.points, self.trees, strict=True):
@@ -49,12 +50,6 @@ class TrainPool:
             if d < best_d:
                 best, best_d = hid, d
         return best
-
-
-def _subsample(x: np.ndarray, n: int, seed: int) -> np.ndarray:
-    if len(x) <= n:
-        return x
-    return x[np.random.default_rng(seed).choice(len(x), size=n, replace=False)]
 
 
 def train_pool(cloud_dir: str | Path, *, split: str = "train", seed: int = 0) -> TrainPool:
@@ -67,5 +62,6 @@ def train_pool(cloud_dir: str | Path, *, split: str = "train", seed: int = 0) ->
         for hid, sp, p in zip(hids, splits, rec.list_values(table.column("points")), strict=True):
             if sp == split:
                 ids.append(hid)
-                points.append(_subsample(p.reshape(-1, 3).astype(np.float64), SEARCH_POINTS, seed))
+                pts = p.reshape(-1, 3).astype(np.float64)
+                points.append(subsample(pts, SEARCH_POINTS, np.random.default_rng(seed)))
     return TrainPool(ids, points, [cKDTree(p) for p in points])

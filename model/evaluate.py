@@ -38,7 +38,7 @@ from model import checkpoint
 from model.baselines import train_pool
 from model.data import hairstyle_sequence
 from model.metrics import all_metrics, card_metrics
-from model.sample import SampleConfig, card_prefix, generate, to_hairstyle
+from model.sample import SampleConfig, card_prefix, generate, mesh_points, to_hairstyle
 from model.tokenizer import decode_points, encode_points
 from pipeline import records as rec
 from pipeline.cards import build_mesh
@@ -77,11 +77,6 @@ class EvalConfig:
     def from_params(cls, e: EvaluateParams, *, split: str = "test") -> EvalConfig:
         sample = SampleConfig(temperature=e.temperature, max_tokens=e.max_tokens, seed=e.seed)
         return cls(max_hairstyles=e.max_hairstyles, split=split, seed=e.seed, sample=sample)
-
-
-def _mesh_points(h: rec.Hairstyle, n: int, seed: int) -> np.ndarray:
-    mesh = build_mesh(h.points, h.width, h.thickness, h.card_length)
-    return sample_points(mesh.vertices, mesh.faces, n, seed)
 
 
 def _card_clouds(h: rec.Hairstyle, seed: int) -> list[np.ndarray]:
@@ -173,13 +168,13 @@ def evaluate(
             else None,
         }
         scored = {
-            "floor": _mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
+            "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
             **{k: find_cloud(cloud_dir, v)[:, :3] for k, v in picks.items()},
         }
         failures["max_tokens"] += g.ended != "eos"
         pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
         if len(g.card_length):
-            scored["model"] = _mesh_points(pred, N_EVAL_POINTS, seed + 1)
+            scored["model"] = mesh_points(pred, N_EVAL_POINTS, seed + 1)
             row.update(
                 {
                     f"model_{k}": v
@@ -253,7 +248,7 @@ def summarize(rows: list[dict], failures: dict, seconds: float) -> dict:
         "seconds_per_hairstyle": seconds / max(n, 1),
         "eos_rate": float(np.mean([r["ended"] == "eos" for r in rows])) if n else None,
         # with SampleConfig.best_of: how many kept another candidate than the plain one
-        "explored_kept": int(sum(r.get("candidate", 0) > 0 for r in rows)),
+        "explored_kept": int(sum(r["candidate"] > 0 for r in rows)),
         "cards_ratio": float(np.median([r["cards_pred"] / r["cards_true"] for r in rows]))
         if n
         else None,

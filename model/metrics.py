@@ -42,7 +42,9 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
     return max(float(_nn(a, b).max()), float(_nn(b, a).max()))
 
 
-def _subsample(x: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+def subsample(x: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` rows of ``x`` drawn without replacement by ``rng`` (all of ``x`` when it has
+    no more)."""
     return x if len(x) <= n else x[rng.choice(len(x), size=n, replace=False)]
 
 
@@ -52,7 +54,7 @@ def emd(a: np.ndarray, b: np.ndarray, *, n: int = EMD_POINTS, seed: int = 0) -> 
     (``scipy.optimize.linear_sum_assignment``)."""
     rng = np.random.default_rng(seed)
     m = min(n, len(a), len(b))
-    sa, sb = _subsample(a, m, rng), _subsample(b, m, rng)
+    sa, sb = subsample(a, m, rng), subsample(b, m, rng)
     cost = cdist(sa, sb)
     rows, cols = linear_sum_assignment(cost)
     return float(cost[rows, cols].mean())

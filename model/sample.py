@@ -45,7 +45,7 @@ import torch
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
-from model.metrics import chamfer
+from model.metrics import chamfer, subsample
 from model.network import HairTransformer
 from model.rules import EVENTS, Rules, SampleConfig
 from model.tokenizer import EOS, MOS, POINT, TokenSequence, level_values
@@ -202,20 +202,20 @@ def generate(
     return out
 
 
+def mesh_points(h, n: int, seed: int) -> np.ndarray:
+    """``n`` surface points of the card meshes rebuilt from a hairstyle's control points
+    (a :class:`Generated` or a :class:`pipeline.records.Hairstyle`), (n, 3)."""
+    mesh = build_mesh(h.points, h.width, h.thickness, h.card_length)
+    return sample_points(mesh.vertices, mesh.faces, n, seed)
+
+
 def cloud_fit(g: Generated, cloud: np.ndarray, seed: int) -> float:
     """Chamfer distance between ``FIT_POINTS`` surface points of a generated hairstyle's
     mesh and as many points of the input cloud (inf without cards)."""
     if not len(g.card_length):
         return float("inf")
-    mesh = build_mesh(g.points, g.width, g.thickness, g.card_length)
-    pts = sample_points(mesh.vertices, mesh.faces, FIT_POINTS, seed)
-    rng = np.random.default_rng(seed)
-    ref = (
-        cloud
-        if len(cloud) <= FIT_POINTS
-        else cloud[rng.choice(len(cloud), FIT_POINTS, replace=False)]
-    )
-    return chamfer(pts, ref)
+    ref = subsample(cloud, FIT_POINTS, np.random.default_rng(seed))
+    return chamfer(mesh_points(g, FIT_POINTS, seed), ref)
 
 
 @torch.inference_mode()
