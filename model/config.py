@@ -109,6 +109,11 @@ class TrainConfig:
     #: one EOS per 1-6K tokens is otherwise never learned at a 0.5 threshold)
     mos_pos_weight: float = 40.0
     eos_pos_weight: float = 2000.0
+    #: the share of training samples that restart at a random later card: SOS, then that
+    #: card onwards, at its positions and card number in the whole sequence. The cards
+    #: before it are left out, so its root and shape must come from the cloud, as the
+    #: first card's must when sampling (0: every sample whole)
+    restart_prob: float = 0.0
     #: the learning rate decays to this fraction of ``lr`` (cosine)
     min_lr_ratio: float = 0.1
     #: the weights validated and saved are an exponential moving average of the trained

@@ -20,7 +20,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 import schemas
 from model.config import ModelConfig
 from model.network import Batch
-from model.tokenizer import PAD, TokenizerConfig, TokenSequence, build_sequence, encode_points
+from model.tokenizer import MOS, PAD, TokenizerConfig, TokenSequence, build_sequence, encode_points
 from pipeline import records as rec
 from pipeline.layout import cloud_path, shard_files, shard_split
 
@@ -30,6 +30,19 @@ class Sample:
     hairstyle_id: str
     seq: TokenSequence
     cloud: np.ndarray  # (n, 6) float32: points and normals
+    #: a restart (:func:`restart_at`): tokens left out after SOS, and the card it starts at
+    skipped: int = 0
+    first_card: int = 0
+
+
+def restart_at(seq: TokenSequence, card: int) -> tuple[TokenSequence, int]:
+    """SOS, then the sequence from card ``card`` (0-based, >= 1) to EOS, and the number of
+    tokens left out between them."""
+    ends = np.flatnonzero(seq.kind == MOS)  # the MOS closing every card but the last
+    start = int(ends[card - 1]) + 1
+    kind = np.concatenate([seq.kind[:1], seq.kind[start:]])
+    levels = np.concatenate([seq.levels[:1], seq.levels[start:]])
+    return TokenSequence(kind, levels), start - 1
 
 
 def shard_units(shard_dir: str | Path, cloud_dir: str | Path) -> list[tuple[Path, int, Path]]:
@@ -60,6 +73,7 @@ class ShardDataset(IterableDataset):
         rank: int = 0,
         world: int = 1,
         shuffle: bool = True,
+        restart_prob: float = 0.0,
     ):
         # Only this split's files: ranks must share out the row groups they will read.
         self.units = [
@@ -69,6 +83,8 @@ class ShardDataset(IterableDataset):
         ]
         self.split, self.tok, self.n_points = split, tokenizer, n_points
         self.seed, self.rank, self.world, self.shuffle = seed, rank, world, shuffle
+        #: the share of samples that restart at a random later card (:func:`restart_at`)
+        self.restart_prob = restart_prob
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -139,6 +155,11 @@ class ShardDataset(IterableDataset):
         rng = np.random.default_rng(subsample_seed(h.ident.hairstyle_id, self.seed, self.epoch))
         pick = rng.choice(len(points), size=min(self.n_points, len(points)), replace=False)
         cloud = np.concatenate([points[pick], normals[pick]], axis=1).astype(np.float32)
+        n_cards = len(h.card_length)
+        if self.restart_prob and n_cards > 1 and rng.random() < self.restart_prob:
+            card = int(rng.integers(1, n_cards))
+            seq, skipped = restart_at(seq, card)
+            return Sample(h.ident.hairstyle_id, seq, cloud, skipped, card)
         return Sample(h.ident.hairstyle_id, seq, cloud)
 
 
@@ -158,7 +179,11 @@ def collate(samples: list[Sample]) -> Batch:
         kind[i, :n] = torch.from_numpy(s.seq.kind)
         levels[i, :n] = torch.from_numpy(s.seq.levels)
     cloud = torch.from_numpy(np.stack([s.cloud for s in samples]))
-    return Batch(cloud, kind, levels)
+    if not any(s.skipped for s in samples):
+        return Batch(cloud, kind, levels)
+    skipped = torch.tensor([s.skipped for s in samples], dtype=torch.long)
+    first_card = torch.tensor([s.first_card for s in samples], dtype=torch.long)
+    return Batch(cloud, kind, levels, skipped, first_card)
 
 
 def bucketed(

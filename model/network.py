@@ -65,14 +65,30 @@ def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 @dataclass
 class Batch:
-    """A padded batch (right padding, kind PAD)."""
+    """A padded batch (right padding, kind PAD).
+
+    ``skipped`` and ``first_card`` (B,) describe a sequence that restarts at a later card
+    (``TrainConfig.restart_prob``): SOS, then that card onwards. Its tokens keep the
+    positions and card numbers they have in the whole sequence: ``skipped`` tokens and
+    ``first_card`` cards were left out after SOS. None: every sequence is whole."""
 
     cloud: torch.Tensor  # (B, N, 6) float
     kind: torch.Tensor  # (B, T) long
     levels: torch.Tensor  # (B, T, 5) long
+    skipped: torch.Tensor | None = None  # (B,) long
+    first_card: torch.Tensor | None = None  # (B,) long
 
     def to(self, device) -> Batch:
-        return Batch(self.cloud.to(device), self.kind.to(device), self.levels.to(device))
+        def move(t):
+            return None if t is None else t.to(device)
+
+        return Batch(
+            self.cloud.to(device),
+            self.kind.to(device),
+            self.levels.to(device),
+            move(self.skipped),
+            move(self.first_card),
+        )
 
 
 @dataclass(frozen=True)
@@ -225,12 +241,15 @@ class HairTransformer(nn.Module):
         glob: torch.Tensor | None = None,
         structure: tuple[torch.Tensor, torch.Tensor] | None = None,
         cloud: torch.Tensor | None = None,
+        restart: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """(B, T) kinds + (B, T, 5) levels -> (B, T, C) inputs, positions from ``offset``;
         ``glob`` (B, C), the pooled condition, is added to every token when given.
         ``structure``: the tokens' :func:`card_structure` when they do not start the
         sequence (incremental decoding), else it is computed from ``kind``.
-        ``cloud`` (B, N, 6): the condition, for ``local_neighbours``."""
+        ``cloud`` (B, N, 6): the condition, for ``local_neighbours``.
+        ``restart``: a batch's ``(skipped, first_card)`` (:class:`Batch`), added to the
+        positions after SOS and to the card numbers."""
         is_point = (kind == POINT).unsqueeze(-1)
         h = self.point_encoder(self.embed_attrs(levels))
         if self.cfg.ordinal_frequencies:
@@ -241,9 +260,13 @@ class HairTransformer(nn.Module):
         h = h * is_point + self.kind_embed(kind)
         n_cond = self.cfg.condition.n_latents
         pos = torch.arange(offset, offset + kind.shape[1], device=kind.device) + n_cond
+        if restart is not None:
+            pos = pos + restart[0][:, None] * (pos > n_cond)  # (B, T): SOS stays at 0
         h = h + self.pos_embed(pos)
         if self.cfg.card_structure:
             position, number = structure if structure is not None else card_structure(kind)
+            if restart is not None:
+                number = number + restart[1][:, None]
             h = h + self.card_position_embed(position.clamp(max=MAX_CARD_POSITION - 1))
             h = h + self.card_number_embed(number.clamp(max=MAX_CARD_NUMBER - 1))
         if self.cfg.local_neighbours:
@@ -343,7 +366,10 @@ class HairTransformer(nn.Module):
             b = batch.cloud.shape[0]
             null = torch.rand(b, device=batch.cloud.device) < self.cfg.condition_dropout
         cond, glob = self.encode_condition(batch.cloud, null)  # (B, L, C), (B, C)
-        tok = self.embed_tokens(batch.kind, batch.levels, glob=glob, cloud=batch.cloud)  # (B, T, C)
+        restart = None if batch.skipped is None else (batch.skipped, batch.first_card)
+        tok = self.embed_tokens(
+            batch.kind, batch.levels, glob=glob, cloud=batch.cloud, restart=restart
+        )  # (B, T, C)
         x = self.run_blocks(torch.cat([cond, tok], dim=1))
         f = x[:, cond.shape[1] : -1]  # (B, T-1, C): position i predicts token i+1
         nxt_kind = batch.kind[:, 1:]

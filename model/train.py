@@ -177,7 +177,14 @@ def train(
         )
 
     train_ds = ShardDataset.of_model(
-        shards, pointclouds, cfg.model, "train", seed=cfg.seed, rank=rank, world=world
+        shards,
+        pointclouds,
+        cfg.model,
+        "train",
+        seed=cfg.seed,
+        rank=rank,
+        world=world,
+        restart_prob=cfg.restart_prob,
     )
     val_ds = ShardDataset.of_model(
         shards, pointclouds, cfg.model, "val", seed=cfg.seed + 1, shuffle=False

@@ -210,3 +210,34 @@ def test_a_checkpoint_config_with_a_removed_option_loads_only_when_it_was_off():
     assert ModelConfig.from_dict({**d, "root_pointer": False}) == tiny().model
     with pytest.raises(ValueError, match="cloud_grid"):
         ModelConfig.from_dict({**d, "cloud_grid": 8})
+
+
+def test_a_restart_keeps_the_positions_and_card_numbers_of_the_whole_sequence():
+    """restart_prob: SOS, then card 2 onwards, embedded as in the whole sequence."""
+    from model.data import restart_at
+
+    rng = np.random.default_rng(4)
+    cfg = tiny().model
+    lens = np.array([5, 7, 4, 6])
+    levels = np.stack([rng.integers(0, m, lens.sum()) for m in cfg.tokenizer.n_levels], 1)
+    seq = build_sequence(levels, lens, cfg.tokenizer)
+    cut, skipped = restart_at(seq, 2)
+    # SOS, then the third card's 4 points, MOS, the last card's 6 points, EOS
+    assert cut.kind.tolist() == [SOS] + [POINT] * 4 + [MOS] + [POINT] * 6 + [EOS]
+    assert skipped == 5 + 1 + 7 + 1
+    np.testing.assert_array_equal(cut.levels[1:], seq.levels[skipped + 1 :])
+    cloud = rng.normal(size=(64, 6)).astype(np.float32)
+    whole = collate([Sample("a", seq, cloud)])
+    part = collate([Sample("a", cut, cloud, skipped, 2)])
+    assert part.skipped.tolist() == [skipped] and part.first_card.tolist() == [2]
+    model = _model()
+    with torch.no_grad():
+        e_whole = model.embed_tokens(whole.kind, whole.levels)
+        e_part = model.embed_tokens(part.kind, part.levels, restart=(part.skipped, part.first_card))
+    torch.testing.assert_close(e_part[0, 1:], e_whole[0, skipped + 1 :])
+    # the SOS of a restart names the card whose root it predicts
+    assert not torch.allclose(e_part[0, 0], e_whole[0, 0])
+    # and a batch of whole sequences carries no restart
+    assert whole.skipped is None and whole.first_card is None
+    logits, loss = model(part, W)
+    assert torch.isfinite(loss)
