@@ -260,8 +260,8 @@ class HairTransformer(nn.Module):
         h = h * is_point + self.kind_embed(kind)
         n_cond = self.cfg.condition.n_latents
         pos = torch.arange(offset, offset + kind.shape[1], device=kind.device) + n_cond
-        if restart is not None:
-            pos = pos + restart[0][:, None] * (pos > n_cond)  # (B, T): SOS stays at 0
+        if restart is not None:  # (B, T): SOS and the padding keep their positions
+            pos = pos + restart[0][:, None] * ((kind != SOS) & (kind != PAD))
         h = h + self.pos_embed(pos)
         if self.cfg.card_structure:
             position, number = structure if structure is not None else card_structure(kind)

@@ -241,3 +241,14 @@ def test_a_restart_keeps_the_positions_and_card_numbers_of_the_whole_sequence():
     assert whole.skipped is None and whole.first_card is None
     logits, loss = model(part, W)
     assert torch.isfinite(loss)
+    # padded beside a longer sequence, a restart of a hairstyle of the longest length the
+    # tokenizer allows: its padding keeps its own positions, inside the embedding table
+    short = dataclasses.replace(
+        cfg, tokenizer=dataclasses.replace(cfg.tokenizer, max_length=len(seq))
+    )
+    torch.manual_seed(0)
+    tight = HairTransformer(short).eval()
+    mixed = collate([Sample("a", cut, cloud, skipped, 2), Sample("b", seq, cloud)])
+    assert mixed.kind.shape[1] == len(seq) and mixed.skipped.tolist() == [skipped, 0]
+    logits, loss = tight(mixed, W)
+    assert torch.isfinite(loss)
