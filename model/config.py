@@ -114,6 +114,10 @@ class TrainConfig:
     #: before it are left out, so its root and shape must come from the cloud, as the
     #: first card's must when sampling (0: every sample whole)
     restart_prob: float = 0.0
+    #: squeeze and stretch every training sample, hairstyle and cloud alike: x and z by
+    #: one factor, y by another, each drawn in 1 +- this per sample and epoch (the
+    #: augmentation the paper leaves to future work; 0: as built)
+    augment_scale: float = 0.0
     #: the learning rate decays to this fraction of ``lr`` (cosine)
     min_lr_ratio: float = 0.1
     #: the weights validated and saved are an exponential moving average of the trained

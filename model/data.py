@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,34 @@ def restart_at(seq: TokenSequence, card: int) -> tuple[TokenSequence, int]:
     return TokenSequence(kind, levels), start - 1
 
 
+def squeeze_stretch(
+    h: rec.Hairstyle, cloud: np.ndarray, horizontal: float, vertical: float
+) -> tuple[rec.Hairstyle, np.ndarray]:
+    """A hairstyle and its cloud ``(n, 6)`` squeezed or stretched: x and z scaled by
+    ``horizontal`` about the vertical axis through the origin, y by ``vertical`` about the
+    top of the cloud.
+
+    One factor for x and z keeps every card's atan2(x, z), so the card order of the
+    sequence stays the canonical one. Hair hangs from its crown, and the crown of a
+    normalized character is near the top of the range (y 0.5): about it, a stretch makes
+    longer hair instead of pushing the crown out of range. Widths and thicknesses scale
+    with x and z (cards hang, so their cross-sections lie mostly across them); normals
+    transform with the inverse scale and are renormalized.
+    """
+    scale = np.array([horizontal, vertical, horizontal])
+    centre = np.array([0.0, cloud[:, 1].max(), 0.0])
+    normals = cloud[:, 3:] / scale
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    out = np.concatenate([centre + (cloud[:, :3] - centre) * scale, normals], axis=1)
+    shaped = replace(
+        h,
+        points=centre + (h.points - centre) * scale,
+        width=h.width * horizontal,
+        thickness=h.thickness * horizontal,
+    )
+    return shaped, out.astype(np.float32)
+
+
 def shard_units(shard_dir: str | Path, cloud_dir: str | Path) -> list[tuple[Path, int, Path]]:
     """(shard file, row group, point-cloud file) of every row group, in order."""
     return [
@@ -74,6 +102,7 @@ class ShardDataset(IterableDataset):
         world: int = 1,
         shuffle: bool = True,
         restart_prob: float = 0.0,
+        augment_scale: float = 0.0,
     ):
         # Only this split's files: ranks must share out the row groups they will read.
         self.units = [
@@ -85,6 +114,8 @@ class ShardDataset(IterableDataset):
         self.seed, self.rank, self.world, self.shuffle = seed, rank, world, shuffle
         #: the share of samples that restart at a random later card (:func:`restart_at`)
         self.restart_prob = restart_prob
+        #: each sample squeezed or stretched by factors in 1 +- this (:func:`squeeze_stretch`)
+        self.augment_scale = augment_scale
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -151,13 +182,18 @@ class ShardDataset(IterableDataset):
         )
 
     def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray) -> Sample:
-        seq = hairstyle_sequence(h, self.tok)
         rng = np.random.default_rng(subsample_seed(h.ident.hairstyle_id, self.seed, self.epoch))
         pick = rng.choice(len(points), size=min(self.n_points, len(points)), replace=False)
         cloud = np.concatenate([points[pick], normals[pick]], axis=1).astype(np.float32)
         n_cards = len(h.card_length)
+        card = 0
         if self.restart_prob and n_cards > 1 and rng.random() < self.restart_prob:
             card = int(rng.integers(1, n_cards))
+        if self.augment_scale:
+            a = self.augment_scale
+            h, cloud = squeeze_stretch(h, cloud, *rng.uniform(1 - a, 1 + a, size=2))
+        seq = hairstyle_sequence(h, self.tok)
+        if card:
             seq, skipped = restart_at(seq, card)
             return Sample(h.ident.hairstyle_id, seq, cloud, skipped, card)
         return Sample(h.ident.hairstyle_id, seq, cloud)

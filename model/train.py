@@ -185,6 +185,7 @@ def train(
         rank=rank,
         world=world,
         restart_prob=cfg.restart_prob,
+        augment_scale=cfg.augment_scale,
     )
     val_ds = ShardDataset.of_model(
         shards, pointclouds, cfg.model, "val", seed=cfg.seed + 1, shuffle=False

@@ -1,4 +1,5 @@
-"""Reading the built shards into samples: whole sequences, and restarts at a later card."""
+"""Reading the built shards into samples: whole sequences, restarts at a later card, and
+squeezed or stretched hairstyles."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 
 from model.config import tiny
 from model.data import ShardDataset
-from model.tokenizer import EOS, MOS, POINT, SOS
+from model.tokenizer import EOS, MOS, POINT, SOS, decode_points
 from pipeline.layout import POINTCLOUDS_DIR
 
 
@@ -39,3 +40,36 @@ def test_restarts_are_the_whole_sequences_from_a_later_card_on(built):
     assert n_restarts > 0
     # restart_prob 0 leaves every sample whole
     assert all(s.skipped == 0 and s.first_card == 0 for s in whole)
+
+
+def test_squeezed_and_stretched_samples_scale_the_hairstyle_and_its_cloud_alike(built):
+    tok = tiny().model.tokenizer
+    whole = _samples(built)
+    shaped = _samples(built, augment_scale=0.2)
+    factors = []
+    for w, r in zip(whole, shaped, strict=True):
+        assert w.hairstyle_id == r.hairstyle_id
+        # the same subsample, x and z scaled by one factor about the vertical axis
+        xz_w, xz_r = w.cloud[:, [0, 2]], r.cloud[:, [0, 2]]
+        fh = float(np.linalg.lstsq(xz_w.reshape(-1, 1), xz_r.ravel())[0][0])
+        np.testing.assert_allclose(r.cloud[:, [0, 2]], w.cloud[:, [0, 2]] * fh, atol=1e-5)
+        # y by another about the top of the cloud
+        fv, c = np.polyfit(w.cloud[:, 1], r.cloud[:, 1], 1)
+        np.testing.assert_allclose(r.cloud[:, 1], w.cloud[:, 1] * fv + c, atol=1e-5)
+        top = w.cloud[:, 1].max()
+        assert abs(c - top * (1 - fv)) < 1e-5
+        # normals: the inverse scale, unit length
+        n = w.cloud[:, 3:] / np.array([fh, fv, fh])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        np.testing.assert_allclose(r.cloud[:, 3:], n, atol=1e-5)
+        # the sequence: the same cards in the same order, points and widths moved alike
+        np.testing.assert_array_equal(r.seq.kind, w.seq.kind)
+        pw = decode_points(w.seq.levels[w.seq.kind == POINT], tok)
+        pr = decode_points(r.seq.levels[r.seq.kind == POINT], tok)
+        want = pw * fh  # x, z, width and thickness
+        want[:, 1] = top + (pw[:, 1] - top) * fv
+        # within a level or two of the coarsest step (0.4 / 96) either side
+        np.testing.assert_allclose(pr, want, atol=0.01)
+        factors += [fh, fv]
+    assert 0.8 <= min(factors) and max(factors) <= 1.2
+    assert max(factors) - min(factors) > 0.1  # drawn per sample, not one factor for all
