@@ -10,6 +10,10 @@ against ours. The anchor is the official CHARM preprocessing (hair_utils/mesh2tm
 measured on this kind of machine at 0.6-1.3 s per real hair-only file (0.85 s on
 average over the four real files, side by side with this project): the ratio it gives
 is printed too.
+
+The stages run with the allocator settings the executor gives every process that runs
+them (``pipeline.allocator``); the real files are first timed with glibc's defaults, in
+the same run, as the baseline of that setting.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import time
 import numpy as np
 
 from benchmarks.common import REAL_VROID, corpus, parser
+from pipeline.allocator import tune_allocator
 from pipeline.build import chain
 from pipeline.io import input_files
 from pipeline.params import Params, default_params
@@ -120,10 +125,17 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     args = ap.parse_args()
     p = default_params()
-    if REAL_VROID.exists():
-        real = [REAL_VROID / f for f in input_files(REAL_VROID)]
-        every_card = p.replace(gates={"min_recall": 0.0})  # the recall gate would stop 3 of 4
+    real = [REAL_VROID / f for f in input_files(REAL_VROID)] if REAL_VROID.exists() else []
+    every_card = p.replace(gates={"min_recall": 0.0})  # the recall gate would stop 3 of 4
+    if real:  # before tune_allocator: nothing undoes it
+        default = table("real files, glibc's default allocator", real, every_card, args.runs)
+    tuned = tune_allocator()
+    if real:
         per = table("real VRoid files (../shared/real-vroid)", real, every_card, args.runs)
+        print(
+            f"  the allocator settings ({'applied' if tuned else 'not available here'}): "
+            f"{default / per:.2f}x the defaults' speed"
+        )
         baselines(real, every_card)
         print(
             f"  the official preprocessing: {OFFICIAL_S:.2f} s per real file -> "

@@ -23,6 +23,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import xxhash
 
 from pipeline.records import Rejected, rejected_row
 from schemas import Reason
@@ -33,12 +34,20 @@ WENT_ON = "went_on"
 
 
 def geometry_key(*arrays: np.ndarray) -> str:
-    """sha256 of the arrays' dtypes, shapes and bytes: equal exactly when the geometry is."""
-    digest = hashlib.sha256()
+    """A 128-bit hash of the arrays' dtypes, shapes and bytes: equal exactly when the
+    geometry is.
+
+    XXH3-128, not sha256: it hashes a hairstyle's megabyte in 0.04 ms against 0.5 ms, a
+    twentieth of the file's whole chain. Two different geometries share a key by chance
+    with a probability of 2^-128 per pair; a key is not a defence against a file made to
+    collide with another (that file could only make the later of the two a duplicate).
+    The file's own identity stays its sha256 (``Identity.source_sha256``).
+    """
+    digest = xxhash.xxh3_128()
     for a in arrays:
         a = np.ascontiguousarray(a)
         digest.update(f"{a.dtype.str}{a.shape}".encode())
-        digest.update(a.tobytes())
+        digest.update(a.data)  # the buffer itself: no copy of its bytes
     return digest.hexdigest()
 
 
@@ -63,7 +72,13 @@ class Claims:
         path.parent.mkdir(parents=True, exist_ok=True)
         record = {"source": source, "row": rejected_row(rejected), WENT_ON: self.out}
         _write(path, record)
-        if any(c["source"] < source for c in self._read(path.parent)):
+        # only the others' claims are read back (the usual key has none)
+        others = [
+            json.loads((path.parent / name).read_text())
+            for name in os.listdir(path.parent)
+            if name.endswith(".json") and name != path.name
+        ]
+        if any(c["source"] < source for c in others):
             _write(path, {**record, WENT_ON: None})
             return False
         return True

@@ -24,6 +24,7 @@ from typing import Any
 # ~15-30 ms of every launch before the first file is read
 from tqdm import tqdm
 
+from pipeline import allocator
 from pipeline.params import ExecutionParams
 
 log = logging.getLogger(__name__)
@@ -31,10 +32,11 @@ log = logging.getLogger(__name__)
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 #: Workers of our own LocalCluster: Dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB hands
 #: every freed array back to the OS, and the geometry stages allocate many medium arrays
-#: per hairstyle; measured 1.3x slower per task than in-process. A 256 MiB threshold
-#: (bounded, still far under a worker's budget) and no statistical profiler thread.
+#: per hairstyle; measured 1.3x slower per task than in-process. The workers get the
+#: allocator settings of ``pipeline.allocator`` instead (bounded, far under a worker's
+#: budget), and no statistical profiler thread.
 LOCAL_WORKER_CONFIG = {
-    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 256 * 2**20,
+    **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in allocator.ENVIRON.items()},
     "distributed.worker.profile.enabled": False,
     # a worker past its memory limit is killed (and its file blamed), never paused or
     # spilled: tasks hold no data worth spilling
@@ -123,6 +125,7 @@ def map_tasks(
     tasks = list(tasks)
     in_process = execution.workers < 0 and not resolve_scheduler(execution)
     if in_process or not tasks:
+        allocator.tune_allocator()  # what the workers get from their environment
         return [fn(t) for t in tqdm(tasks, desc=desc, unit="part", leave=False)]
     with dask_client(execution) as client:
         results, dead = _run(client, fn, tasks, desc)

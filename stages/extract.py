@@ -243,8 +243,11 @@ def extract_document(
         raise GltfError(Reason.INVALID_GEOMETRY, "the character has zero extent")
     center = (lo + hi) / 2.0
     scale = 1.0 / extent
-    rot = ROT_Y180 if _faces_minus_z(doc, worlds) else np.eye(3)
-    normalized = ((vertices - center) * scale) @ rot.T
+    faces_minus_z = _faces_minus_z(doc, worlds)
+    rot = ROT_Y180 if faces_minus_z else np.eye(3)
+    normalized = (vertices - center) * scale
+    if faces_minus_z:  # (the identity's product would only cost a pass)
+        normalized = normalized @ rot.T
     ident = Identity(
         hairstyle_id(sha256), source, sha256, rot @ center, scale, source_kind.value, prov
     )

@@ -250,8 +250,10 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
         key = rank_by_first(lo * n + mid) * n + hi
     # a stable sort: the first face of each vertex set leads its run
     order, ks = sort_by_key(key)
-    first = np.sort(order[run_starts(ks)])
-    return f[idx[first]]
+    first = run_starts(ks)
+    if len(first) == len(idx):  # no repeated vertex set (the usual file)
+        return f if len(idx) == len(f) else f[idx]
+    return f[idx[np.sort(order[first])]]
 
 
 def merge_vertices(

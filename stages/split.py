@@ -24,9 +24,10 @@ STAGE = "split"
 def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """Component of each face (faces joined through shared edges) and watertightness.
 
-    One sort of the 3m half-edge keys serves both: faces next to each other in a run of
-    one undirected edge are joined, and an edge whose run is not two long is not
-    watertight.
+    One sort of the 3m half-edge keys serves both: the half-edges of one undirected edge
+    form a run, and an edge whose run is not two long is not watertight. Each half-edge
+    is joined to the next one of its run, the last to the first, so every face has
+    exactly three out-edges: the graph goes straight into CSR, without a sort.
 
     Returns
     -------
@@ -44,19 +45,24 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
         [np.minimum(a, b) * base + np.maximum(a, b) for a, b in ((f0, f1), (f1, f2), (f2, f0))]
     )
     order, ks = sort_by_key(keys)
-    new = np.concatenate(([True], ks[1:] != ks[:-1]))  # a run of one edge starts here
-    same = np.flatnonzero(~new[1:])  # half edge i and i + 1 of the order share an edge
-    face = order % m
-    graph = sp.coo_matrix(
-        (np.ones(len(same), dtype=np.int8), (face[same], face[same + 1])), shape=(m, m)
+    starts = np.flatnonzero(np.concatenate(([True], ks[1:] != ks[:-1])))  # runs of one edge
+    ends = np.append(starts[1:], len(ks))
+    following = np.arange(1, len(ks) + 1)  # in sorted order: the next of the run, cyclic
+    following[ends - 1] = starts
+    partner = np.empty(len(ks), dtype=np.int64)
+    partner[order] = order[following]
+    # face f's out-edges are its half-edges f, f + m, f + 2m: row f of the CSR
+    out_faces = (partner % m).astype(np.int32).reshape(3, m).T.ravel()
+    graph = sp.csr_matrix(
+        (np.ones(3 * m), out_faces, np.arange(0, 3 * m + 1, 3, dtype=np.int32)), shape=(m, m)
     )
     _, labels = connected_components(graph, directed=False)
     comp = rank_by_first(labels)
     n_comp = int(comp.max()) + 1
     # watertight: every edge used by exactly two faces (all of them in the same component)
-    uses = np.diff(np.append(np.flatnonzero(new), len(ks)))
-    bad_half = np.repeat(uses != 2, uses)  # per half edge, in sorted order
-    bad = np.bincount(comp[face[bad_half]], minlength=n_comp)
+    uses = ends - starts
+    bad_half = order[np.repeat(uses != 2, uses)]  # half edges of edges not used twice
+    bad = np.bincount(comp[bad_half % m], minlength=n_comp)
     return comp, bad == 0
 
 
