@@ -4,6 +4,7 @@ stages:
   synthesize:
     cmd: python -m stages.synthesize
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/cards.py
     - pipeline/executor.py
@@ -34,6 +35,7 @@ stages:
   extract:
     cmd: python -m stages.extract
     deps:
+    - pipeline/allocator.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/gltf.py
@@ -62,6 +64,7 @@ stages:
   merge:
     cmd: python -m stages.merge
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/claims.py
     - pipeline/executor.py
@@ -83,6 +86,7 @@ stages:
   split:
     cmd: python -m stages.split
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/claims.py
     - pipeline/executor.py
@@ -100,6 +104,7 @@ stages:
   units:
     cmd: python -m stages.units
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/claims.py
     - pipeline/executor.py
@@ -119,6 +124,7 @@ stages:
   gates:
     cmd: python -m stages.gates
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/claims.py
     - pipeline/executor.py
@@ -141,6 +147,7 @@ stages:
   standardize:
     cmd: python -m stages.standardize
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/claims.py
     - pipeline/executor.py
@@ -159,6 +166,7 @@ stages:
   parameterize:
     cmd: python -m stages.parameterize
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/claims.py
     - pipeline/executor.py
@@ -224,6 +232,7 @@ stages:
   pointclouds:
     cmd: python -m stages.pointclouds
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/cards.py
     - pipeline/executor.py
@@ -263,6 +272,7 @@ stages:
   report:
     cmd: python -m stages.report
     deps:
+    - pipeline/allocator.py
     - pipeline/arrays.py
     - pipeline/executor.py
     - pipeline/html_report.py
