@@ -118,6 +118,11 @@ class TrainConfig:
     #: one factor, y by another, each drawn in 1 +- this per sample and epoch (the
     #: augmentation the paper leaves to future work; 0: as built)
     augment_scale: float = 0.0
+    #: the share of training samples whose first card is another hairstyle's (the one the
+    #: reader gave before), its tokens not scored: the cards after it must follow the
+    #: cloud, not a first card of another style, as a greedy sample's must after a wrong
+    #: first card (0: every sample its own)
+    foreign_first_card: float = 0.0
     #: the learning rate decays to this fraction of ``lr`` (cosine)
     min_lr_ratio: float = 0.1
     #: the weights validated and saved are an exponential moving average of the trained

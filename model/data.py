@@ -33,6 +33,8 @@ class Sample:
     #: a restart (:func:`restart_at`): tokens left out after SOS, and the card it starts at
     skipped: int = 0
     first_card: int = 0
+    #: the first token scored (:func:`with_foreign_first_card`); 0: every token
+    loss_from: int = 0
 
 
 def restart_at(seq: TokenSequence, card: int) -> tuple[TokenSequence, int]:
@@ -43,6 +45,24 @@ def restart_at(seq: TokenSequence, card: int) -> tuple[TokenSequence, int]:
     kind = np.concatenate([seq.kind[:1], seq.kind[start:]])
     levels = np.concatenate([seq.levels[:1], seq.levels[start:]])
     return TokenSequence(kind, levels), start - 1
+
+
+def first_card_tokens(seq: TokenSequence) -> TokenSequence:
+    """The tokens of a sequence's first card: its points and the MOS that closes it."""
+    end = int(np.flatnonzero(seq.kind == MOS)[0]) + 1
+    return TokenSequence(seq.kind[1:end], seq.levels[1:end])
+
+
+def with_foreign_first_card(
+    seq: TokenSequence, foreign: TokenSequence
+) -> tuple[TokenSequence, int]:
+    """SOS, another hairstyle's first card (``foreign``: points and MOS), then ``seq``
+    from its second card to EOS; and the index of the first token to score, the root of
+    ``seq``'s second card (the foreign card's tokens are history only)."""
+    start = int(np.flatnonzero(seq.kind == MOS)[0]) + 1
+    kind = np.concatenate([seq.kind[:1], foreign.kind, seq.kind[start:]])
+    levels = np.concatenate([seq.levels[:1], foreign.levels, seq.levels[start:]])
+    return TokenSequence(kind, levels), 1 + len(foreign.kind)
 
 
 def squeeze_stretch(
@@ -103,6 +123,7 @@ class ShardDataset(IterableDataset):
         shuffle: bool = True,
         restart_prob: float = 0.0,
         augment_scale: float = 0.0,
+        foreign_first_card: float = 0.0,
     ):
         # Only this split's files: ranks must share out the row groups they will read.
         self.units = [
@@ -116,6 +137,9 @@ class ShardDataset(IterableDataset):
         self.restart_prob = restart_prob
         #: each sample squeezed or stretched by factors in 1 +- this (:func:`squeeze_stretch`)
         self.augment_scale = augment_scale
+        #: the share of samples whose first card is the previous sample's
+        #: (:func:`with_foreign_first_card`)
+        self.foreign_first_card = foreign_first_card
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -143,6 +167,7 @@ class ShardDataset(IterableDataset):
         units, by_row = self._my_units()
         slot, n = self._slots()
         seen = 0
+        previous = None  # the first card of the last hairstyle yielded
         for shard, group, clouds_file in units:
             pf = schemas.open_parquet(shard, schemas.HAIRSTYLE_SCHEMA)
             table = schemas.read_row_group(pf, group, schemas.HAIRSTYLE_SCHEMA, where=str(shard))
@@ -167,7 +192,9 @@ class ShardDataset(IterableDataset):
                 seen += 1
                 if by_row and (seen - 1) % n != slot:
                     continue
-                yield self.sample(h, p.reshape(-1, 3), nrm_.reshape(-1, 3))
+                yield self.sample(h, p.reshape(-1, 3), nrm_.reshape(-1, 3), foreign=previous)
+                if self.foreign_first_card and len(h.card_length) > 1:
+                    previous = first_card_tokens(hairstyle_sequence(h, self.tok))
 
     @classmethod
     def of_model(cls, shard_dir, cloud_dir, model: ModelConfig, split: str | None, **kw):
@@ -181,7 +208,13 @@ class ShardDataset(IterableDataset):
             **kw,
         )
 
-    def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray) -> Sample:
+    def sample(
+        self,
+        h: rec.Hairstyle,
+        points: np.ndarray,
+        normals: np.ndarray,
+        foreign: TokenSequence | None = None,
+    ) -> Sample:
         rng = np.random.default_rng(subsample_seed(h.ident.hairstyle_id, self.seed, self.epoch))
         pick = rng.choice(len(points), size=min(self.n_points, len(points)), replace=False)
         cloud = np.concatenate([points[pick], normals[pick]], axis=1).astype(np.float32)
@@ -192,10 +225,20 @@ class ShardDataset(IterableDataset):
         if self.augment_scale:
             a = self.augment_scale
             h, cloud = squeeze_stretch(h, cloud, *rng.uniform(1 - a, 1 + a, size=2))
+        swap = (
+            self.foreign_first_card
+            and not card
+            and n_cards > 1
+            and foreign is not None
+            and rng.random() < self.foreign_first_card
+        )
         seq = hairstyle_sequence(h, self.tok)
         if card:
             seq, skipped = restart_at(seq, card)
             return Sample(h.ident.hairstyle_id, seq, cloud, skipped, card)
+        if swap:
+            seq, loss_from = with_foreign_first_card(seq, foreign)
+            return Sample(h.ident.hairstyle_id, seq, cloud, loss_from=loss_from)
         return Sample(h.ident.hairstyle_id, seq, cloud)
 
 
@@ -215,11 +258,14 @@ def collate(samples: list[Sample]) -> Batch:
         kind[i, :n] = torch.from_numpy(s.seq.kind)
         levels[i, :n] = torch.from_numpy(s.seq.levels)
     cloud = torch.from_numpy(np.stack([s.cloud for s in samples]))
+    loss_from = None
+    if any(s.loss_from for s in samples):
+        loss_from = torch.tensor([s.loss_from for s in samples], dtype=torch.long)
     if not any(s.skipped for s in samples):
-        return Batch(cloud, kind, levels)
+        return Batch(cloud, kind, levels, loss_from=loss_from)
     skipped = torch.tensor([s.skipped for s in samples], dtype=torch.long)
     first_card = torch.tensor([s.first_card for s in samples], dtype=torch.long)
-    return Batch(cloud, kind, levels, skipped, first_card)
+    return Batch(cloud, kind, levels, skipped, first_card, loss_from)
 
 
 def bucketed(

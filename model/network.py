@@ -70,13 +70,18 @@ class Batch:
     ``skipped`` and ``first_card`` (B,) describe a sequence that restarts at a later card
     (``TrainConfig.restart_prob``): SOS, then that card onwards. Its tokens keep the
     positions and card numbers they have in the whole sequence: ``skipped`` tokens and
-    ``first_card`` cards were left out after SOS. None: every sequence is whole."""
+    ``first_card`` cards were left out after SOS. None: every sequence is whole.
+
+    ``loss_from`` (B,): the first token of each sequence whose prediction is scored
+    (``TrainConfig.foreign_first_card``: the tokens before it are another hairstyle's
+    first card, history only). None: every token is scored."""
 
     cloud: torch.Tensor  # (B, N, 6) float
     kind: torch.Tensor  # (B, T) long
     levels: torch.Tensor  # (B, T, 5) long
     skipped: torch.Tensor | None = None  # (B,) long
     first_card: torch.Tensor | None = None  # (B,) long
+    loss_from: torch.Tensor | None = None  # (B,) long
 
     def to(self, device) -> Batch:
         def move(t):
@@ -88,6 +93,7 @@ class Batch:
             self.levels.to(device),
             move(self.skipped),
             move(self.first_card),
+            move(self.loss_from),
         )
 
 
@@ -375,7 +381,10 @@ class HairTransformer(nn.Module):
         nxt_kind = batch.kind[:, 1:]
         nxt = batch.levels[:, 1:]
         valid = (nxt_kind != PAD) & (batch.kind[:, :-1] != PAD)
-        point = nxt_kind == POINT
+        if batch.loss_from is not None:  # position i predicts token i + 1
+            target = torch.arange(1, nxt_kind.shape[1] + 1, device=nxt_kind.device)
+            valid = valid & (target[None, :] >= batch.loss_from[:, None])
+        point = (nxt_kind == POINT) & valid
         fp = f[point]  # (P, C)
         tp = nxt[point]  # (P, 5)
         heads = [

@@ -186,6 +186,7 @@ def train(
         world=world,
         restart_prob=cfg.restart_prob,
         augment_scale=cfg.augment_scale,
+        foreign_first_card=cfg.foreign_first_card,
     )
     val_ds = ShardDataset.of_model(
         shards, pointclouds, cfg.model, "val", seed=cfg.seed + 1, shuffle=False

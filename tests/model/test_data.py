@@ -73,3 +73,42 @@ def test_squeezed_and_stretched_samples_scale_the_hairstyle_and_its_cloud_alike(
         factors += [fh, fv]
     assert 0.8 <= min(factors) and max(factors) <= 1.2
     assert max(factors) - min(factors) > 0.1  # drawn per sample, not one factor for all
+
+
+def test_a_foreign_first_card_is_the_last_samples_and_only_the_own_cards_are_scored(built):
+    import torch
+
+    from model.data import collate
+    from model.network import HairTransformer, LossWeights
+
+    whole = _samples(built)
+    swapped = _samples(built, foreign_first_card=1.0)
+    assert [s.hairstyle_id for s in whole] == [s.hairstyle_id for s in swapped]
+    n_swapped = 0
+    for i, (w, s) in enumerate(zip(whole, swapped, strict=True)):
+        np.testing.assert_array_equal(w.cloud, s.cloud)
+        if s.loss_from == 0:  # the first sample, or a one-card hairstyle: its own
+            np.testing.assert_array_equal(s.seq.kind, w.seq.kind)
+            continue
+        n_swapped += 1
+        # SOS, then the first card of the last whole sample before it, points and MOS
+        donor = next(d for d in reversed(whole[:i]) if (d.seq.kind == MOS).any())
+        n0 = int(np.flatnonzero(donor.seq.kind == MOS)[0])  # SOS + its points
+        assert s.loss_from == n0 + 1
+        np.testing.assert_array_equal(s.seq.kind[1 : n0 + 1], donor.seq.kind[1 : n0 + 1])
+        np.testing.assert_array_equal(s.seq.levels[1 : n0 + 1], donor.seq.levels[1 : n0 + 1])
+        # then the own sequence from its second card on
+        own = int(np.flatnonzero(w.seq.kind == MOS)[0]) + 1
+        np.testing.assert_array_equal(s.seq.kind[n0 + 1 :], w.seq.kind[own:])
+        np.testing.assert_array_equal(s.seq.levels[n0 + 1 :], w.seq.levels[own:])
+    assert n_swapped > 0
+    assert all(s.loss_from == 0 for s in whole)  # off: every token scored
+
+    # the network scores the points from loss_from on only
+    model = HairTransformer(tiny().model).eval()
+    batch = collate(swapped[1:3])
+    logits, _ = model(batch, LossWeights(40.0, 2000.0))
+    nxt = batch.kind[:, 1:]
+    target = torch.arange(1, nxt.shape[1] + 1)
+    scored = (nxt == POINT) & (target[None, :] >= batch.loss_from[:, None])
+    assert logits["x"].shape[0] == int(scored.sum()) < int((nxt == POINT).sum())
