@@ -59,9 +59,9 @@ def with_foreign_first_card(
     """SOS, another hairstyle's first card (``foreign``: points and MOS), then ``seq``
     from its second card to EOS; and the index of the first token to score, the root of
     ``seq``'s second card (the foreign card's tokens are history only)."""
-    start = int(np.flatnonzero(seq.kind == MOS)[0]) + 1
-    kind = np.concatenate([seq.kind[:1], foreign.kind, seq.kind[start:]])
-    levels = np.concatenate([seq.levels[:1], foreign.levels, seq.levels[start:]])
+    rest, _ = restart_at(seq, 1)  # SOS, then the second card on
+    kind = np.concatenate([rest.kind[:1], foreign.kind, rest.kind[1:]])
+    levels = np.concatenate([rest.levels[:1], foreign.levels, rest.levels[1:]])
     return TokenSequence(kind, levels), 1 + len(foreign.kind)
 
 

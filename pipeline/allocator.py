@@ -4,14 +4,14 @@ glibc's malloc serves every block of 128 KiB or more with its own ``mmap`` and h
 back to the OS when it is freed, and trims the heap's top once 128 KiB of it is free.
 A hairstyle's stages allocate a few hundred arrays of 0.1-2 MB (one column of 30K
 vertices is 240 KB), so every one of them was paid for again in page faults: fresh
-pages are zeroed by the kernel on first touch. Measured with
-``python -m benchmarks.geometry``: 11.5 -> 10.5 ms per real file and 18.3 -> 16.7 ms per
-generated character.
+pages are zeroed by the kernel on first touch. ``python -m benchmarks.geometry`` times
+the real files both ways in one run: 11.81 -> 10.91 and 12.19 -> 11.24 ms per file (two
+runs, 1.08x).
 
 With these settings blocks under ``MMAP_THRESHOLD`` come from the heap, and up to
-``TRIM_THRESHOLD`` of free heap is kept for the next file. Both are bounded, far under a
-worker's memory budget (a file's peak working set is tens of MB), so a process keeps at
-most that much more than it uses.
+``TRIM_THRESHOLD`` of free heap is kept for the next file. Both are bounded and far under
+a worker's memory budget (workers peaked at 264-364 MiB in ``benchmarks.build`` with
+them), so a process keeps at most that much more than it uses.
 """
 
 from __future__ import annotations

@@ -73,19 +73,16 @@ class Claims:
         record = {"source": source, "row": rejected_row(rejected), WENT_ON: self.out}
         _write(path, record)
         # only the others' claims are read back (the usual key has none)
-        others = [
-            json.loads((path.parent / name).read_text())
-            for name in os.listdir(path.parent)
-            if name.endswith(".json") and name != path.name
-        ]
-        if any(c["source"] < source for c in others):
+        if any(c["source"] < source for c in self._read(path.parent, skip=path.name)):
             _write(path, {**record, WENT_ON: None})
             return False
         return True
 
     @staticmethod
-    def _read(folder: Path) -> list[dict]:
-        return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    def _read(folder: Path, skip: str | None = None) -> list[dict]:
+        """The claims in ``folder`` (by file name), but the one named ``skip``."""
+        names = sorted(n for n in os.listdir(folder) if n.endswith(".json") and n != skip)
+        return [json.loads((folder / n).read_text()) for n in names]
 
     def resolve(self) -> tuple[list[dict], dict[str, set[str]]]:
         """After the run: the ``duplicate`` report row of every later claimant, and, by
