@@ -64,6 +64,11 @@ class ModelConfig:
     #: with this probability (0: off); sampling can then guide by the difference
     #: (classifier-free guidance, ``SampleConfig.guidance``)
     condition_dropout: float = 0.0
+    #: the cloud's three silhouettes (its occupancy seen along x, y and z, each a grid of
+    #: this many cells a side, in the tokenizer's levels) added to the pooled condition
+    #: through a zero-initialized linear map (0: off): the hair's extent handed to every
+    #: token, not left for the Perceiver's latents to learn
+    silhouettes: int = 0
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
     attr_dim: int = 16

@@ -25,7 +25,9 @@ the README):
   marginals;
 - condition dropout: a learned null condition stands in for the cloud of some training
   hairstyles (``condition_dropout``), so that sampling can be guided away from what the
-  model would draw without a condition (:class:`model.sample.Guided`).
+  model would draw without a condition (:class:`model.sample.Guided`);
+- silhouettes: the cloud's occupancy seen along each axis, added to the pooled condition
+  (``silhouettes``, :meth:`HairTransformer.silhouette_features`).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -147,6 +150,14 @@ def ordinal_features(n_levels: int, n_frequencies: int) -> torch.Tensor:
     return torch.cat([ang.sin(), ang.cos()], dim=-1)
 
 
+def silhouette_edges(centres: np.ndarray, cells: int) -> torch.Tensor:
+    """The ``cells - 1`` inner boundaries of ``cells`` equal runs of an attribute's levels
+    (``centres``, increasing), each halfway between the last centre of one run and the
+    first of the next."""
+    first = (np.arange(1, cells) * len(centres)) // cells
+    return torch.from_numpy((centres[first - 1] + centres[first]) / 2).float()
+
+
 def ordinal_ce(logp: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:
     """Cross-entropy of (P, n) log-probabilities against a Gaussian of ``sigma`` levels
     around each target level (cut at 3 sigma, renormalized inside the range): the ordinal
@@ -200,6 +211,15 @@ class HairTransformer(nn.Module):
                 raise ValueError("condition_dropout: local_neighbours reads the cloud directly")
             self.null_cond = nn.Parameter(torch.zeros(cfg.condition.n_latents, cfg.d_model))
             self.null_glob = nn.Parameter(torch.zeros(cfg.d_model))
+        if cfg.silhouettes:
+            values = level_values(cfg.tokenizer)
+            for i, name in enumerate(ATTRIBUTES[:3]):
+                self.register_buffer(
+                    f"silhouette_edges_{name}",
+                    silhouette_edges(values[i], cfg.silhouettes),
+                    persistent=False,
+                )
+            self.silhouette_proj = nn.Linear(3 * cfg.silhouettes**2, cfg.d_model)
         self.blocks = nn.ModuleList(
             Block(cfg.d_model, cfg.n_heads, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.n_layers)
         )
@@ -221,6 +241,8 @@ class HairTransformer(nn.Module):
         for block in self.blocks:
             for proj in (block.attn.out, block.mlp[-1]):
                 nn.init.normal_(proj.weight, std=0.02 / math.sqrt(2 * cfg.n_layers))
+        if cfg.silhouettes:  # zero at first: the stream starts as it would without them
+            nn.init.zeros_(self.silhouette_proj.weight)
         if cfg.condition.pretrained:  # after the initialization, which would overwrite it
             load_pretrained(self.condition, cfg.condition.pretrained)
 
@@ -302,6 +324,25 @@ class HairTransformer(nn.Module):
             out.append(torch.cat([off, near[..., 3:]], dim=-1).flatten(2))
         return torch.cat(out, dim=1).to(self.local_embed[0].weight.dtype)
 
+    @torch.no_grad()
+    def silhouette_features(self, cloud: torch.Tensor) -> torch.Tensor:
+        """(B, N, 6) cloud -> (B, 3 G^2): whether any point falls in each cell of the
+        cloud's projections onto the (y, z), (x, z) and (x, y) planes, G cells a side, the
+        cells equal runs of the tokenizer's levels (fine where the levels are fine)."""
+        g = self.cfg.silhouettes
+        cells = [
+            torch.bucketize(
+                cloud[..., i].float().contiguous(), getattr(self, f"silhouette_edges_{a}")
+            )
+            for i, a in enumerate(ATTRIBUTES[:3])
+        ]  # (B, N) each, in [0, g)
+        out = []
+        for a, b in ((1, 2), (0, 2), (0, 1)):  # seen along x, along y, along z
+            flat = cells[a] * g + cells[b]
+            occ = torch.zeros(cloud.shape[0], g * g, device=cloud.device)
+            out.append(occ.scatter_(1, flat, 1.0))
+        return torch.cat(out, dim=-1)
+
     def encode_condition(
         self, cloud: torch.Tensor, null: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -313,6 +354,9 @@ class HairTransformer(nn.Module):
         cond = self.cond_proj(latents)
         pos = torch.arange(cond.shape[1], device=cloud.device)
         glob = self.cond_global(latents.mean(1)) if self.cfg.global_condition else None
+        if self.cfg.silhouettes:
+            sil = self.silhouette_proj(self.silhouette_features(cloud).to(cond.dtype))
+            glob = sil if glob is None else glob + sil
         if null is not None:
             if not self.cfg.condition_dropout:
                 raise ValueError("a null condition needs a model trained with condition_dropout")

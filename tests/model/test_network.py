@@ -12,7 +12,7 @@ from model import checkpoint
 from model.config import tiny
 from model.data import Sample, collate
 from model.network import HairTransformer, LossWeights, card_structure, parameter_count
-from model.tokenizer import EOS, MOS, PAD, POINT, SOS, build_sequence
+from model.tokenizer import EOS, MOS, PAD, POINT, SOS, build_sequence, level_values
 
 torch.set_num_threads(2)
 #: the official positive weights
@@ -201,6 +201,37 @@ def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
     # ... and in evaluation every hairstyle has its own again
     model.eval()
     assert not torch.allclose(model(batch, W)[1], model(other, W)[1])
+
+
+def test_silhouettes_are_the_clouds_occupancy_seen_along_each_axis_in_runs_of_levels():
+    g = 8
+    cfg = dataclasses.replace(tiny().model, silhouettes=g)
+    torch.manual_seed(0)
+    model = HairTransformer(cfg).train()
+    n_levels = cfg.tokenizer.n_levels[:3]
+    rng = np.random.default_rng(0)
+    levels = np.stack([rng.integers(0, n, size=(2, 50)) for n in n_levels], axis=-1)
+    centres = level_values(cfg.tokenizer)
+    xyz = np.stack([centres[i][levels[..., i]] for i in range(3)], axis=-1)
+    cloud = torch.from_numpy(np.concatenate([xyz, np.zeros_like(xyz)], -1)).float()
+    # a point at level L of an axis with n levels lies in cell L * g // n
+    cell = levels * g // np.array(n_levels)
+    expect = np.zeros((2, 3, g, g))
+    for b in range(2):
+        for k, (i, j) in enumerate(((1, 2), (0, 2), (0, 1))):
+            expect[b, k, cell[b, :, i], cell[b, :, j]] = 1.0
+    got = model.silhouette_features(cloud).numpy().reshape(2, 3, g, g)
+    np.testing.assert_array_equal(got, expect)
+    # the map starts at zero, so the first loss is that of the pooled condition alone, and
+    # the silhouettes get a gradient from the first step on
+    batch = collate(_samples(2))
+    batch.cloud[..., :3] *= 0.1
+    glob = model.encode_condition(batch.cloud)[1]
+    latents = model.condition(batch.cloud)
+    torch.testing.assert_close(glob, model.cond_global(latents.mean(1)))
+    _, loss = model(batch, W)
+    loss.backward()
+    assert model.silhouette_proj.weight.grad.abs().sum() > 0
 
 
 def test_a_checkpoint_config_with_a_removed_option_loads_only_when_it_was_off():
