@@ -33,7 +33,7 @@ the README):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -42,7 +42,17 @@ from torch import nn
 
 from model.condition import Block, PointCloudEncoder, load_pretrained
 from model.config import ModelConfig
-from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS, level_values
+from model.tokenizer import (
+    ATTRIBUTES,
+    EOS,
+    MOS,
+    PAD,
+    POINT,
+    SOS,
+    Piecewise,
+    level_values,
+    undiscretize,
+)
 
 N_KINDS = 5
 #: the card-structure embeddings' sizes: a point's index within its card (cards stop at
@@ -150,12 +160,12 @@ def ordinal_features(n_levels: int, n_frequencies: int) -> torch.Tensor:
     return torch.cat([ang.sin(), ang.cos()], dim=-1)
 
 
-def silhouette_edges(centres: np.ndarray, cells: int) -> torch.Tensor:
-    """The ``cells - 1`` inner boundaries of ``cells`` equal runs of an attribute's levels
-    (``centres``, increasing), each halfway between the last centre of one run and the
-    first of the next."""
-    first = (np.arange(1, cells) * len(centres)) // cells
-    return torch.from_numpy((centres[first - 1] + centres[first]) / 2).float()
+def silhouette_edges(axis: Piecewise, cells: int) -> torch.Tensor:
+    """The ``cells - 1`` inner boundaries of ``cells`` equal runs of an axis's levels: the
+    lower edge of each run's first level, so that a value falls in the cell of the level
+    :func:`~model.tokenizer.discretize` gives it (with ``bucketize(right=True)``)."""
+    first = (np.arange(1, cells) * axis.n_levels) // cells
+    return torch.from_numpy(undiscretize(first, **asdict(axis), at=0.0)).float()
 
 
 def ordinal_ce(logp: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -212,11 +222,10 @@ class HairTransformer(nn.Module):
             self.null_cond = nn.Parameter(torch.zeros(cfg.condition.n_latents, cfg.d_model))
             self.null_glob = nn.Parameter(torch.zeros(cfg.d_model))
         if cfg.silhouettes:
-            values = level_values(cfg.tokenizer)
-            for i, name in enumerate(ATTRIBUTES[:3]):
+            for name in ATTRIBUTES[:3]:
                 self.register_buffer(
                     f"silhouette_edges_{name}",
-                    silhouette_edges(values[i], cfg.silhouettes),
+                    silhouette_edges(cfg.tokenizer.attribute(name), cfg.silhouettes),
                     persistent=False,
                 )
             self.silhouette_proj = nn.Linear(3 * cfg.silhouettes**2, cfg.d_model)
@@ -332,7 +341,9 @@ class HairTransformer(nn.Module):
         g = self.cfg.silhouettes
         cells = [
             torch.bucketize(
-                cloud[..., i].float().contiguous(), getattr(self, f"silhouette_edges_{a}")
+                cloud[..., i].float().contiguous(),
+                getattr(self, f"silhouette_edges_{a}"),
+                right=True,
             )
             for i, a in enumerate(ATTRIBUTES[:3])
         ]  # (B, N) each, in [0, g)

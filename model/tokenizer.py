@@ -76,8 +76,10 @@ def discretize(values: np.ndarray, *, edges, levels) -> np.ndarray:
     return offset[seg] + local
 
 
-def undiscretize(index: np.ndarray, *, edges, levels) -> np.ndarray:
-    """Centre of each level: the inverse of :func:`discretize` within half a level."""
+def undiscretize(index: np.ndarray, *, edges, levels, at: float = 0.5) -> np.ndarray:
+    """Centre of each level: the inverse of :func:`discretize` within half a level.
+    ``at`` places the value inside the level instead: 0 its lower edge, where
+    :func:`discretize` starts giving that level."""
     e = np.asarray(edges, dtype=np.float64)
     lv = np.asarray(levels, dtype=np.int64)
     idx = np.clip(np.asarray(index, dtype=np.int64), 0, lv.sum() - 1)
@@ -85,7 +87,7 @@ def undiscretize(index: np.ndarray, *, edges, levels) -> np.ndarray:
     seg = np.searchsorted(bounds, idx, side="right")
     offset = np.concatenate([[0], bounds[:-1]])
     step = (e[seg + 1] - e[seg]) / lv[seg]
-    return e[seg] + (idx - offset[seg] + 0.5) * step
+    return e[seg] + (idx - offset[seg] + at) * step
 
 
 @cache

@@ -12,7 +12,16 @@ from model import checkpoint
 from model.config import tiny
 from model.data import Sample, collate
 from model.network import HairTransformer, LossWeights, card_structure, parameter_count
-from model.tokenizer import EOS, MOS, PAD, POINT, SOS, build_sequence, level_values
+from model.tokenizer import (
+    ATTRIBUTES,
+    EOS,
+    MOS,
+    PAD,
+    POINT,
+    SOS,
+    build_sequence,
+    discretize,
+)
 
 torch.set_num_threads(2)
 #: the official positive weights
@@ -204,17 +213,34 @@ def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
 
 
 def test_silhouettes_are_the_clouds_occupancy_seen_along_each_axis_in_runs_of_levels():
-    g = 8
+    g = 16  # x and z's junctions at +-0.1 and -0.15/0.1 are cell boundaries at 16
     cfg = dataclasses.replace(tiny().model, silhouettes=g)
     torch.manual_seed(0)
     model = HairTransformer(cfg).train()
     n_levels = cfg.tokenizer.n_levels[:3]
     rng = np.random.default_rng(0)
-    levels = np.stack([rng.integers(0, n, size=(2, 50)) for n in n_levels], axis=-1)
-    centres = level_values(cfg.tokenizer)
-    xyz = np.stack([centres[i][levels[..., i]] for i in range(3)], axis=-1)
-    cloud = torch.from_numpy(np.concatenate([xyz, np.zeros_like(xyz)], -1)).float()
+    # anywhere in the box, and close either side of each interval junction, where levels
+    # of two sizes meet and a boundary halfway between level centres would be 1e-3 off
+    junctions = [np.asarray(cfg.tokenizer.attribute(a).edges[1:-1]) for a in ATTRIBUTES[:3]]
+    near = [
+        rng.choice(j, 40) + rng.choice([-1, 1], 40) * rng.uniform(1e-5, 8e-4, 40) for j in junctions
+    ]
+    xyz = (
+        np.stack([np.concatenate([rng.uniform(-0.55, 0.55, 60), near[i]]) for i in range(3)], -1)
+        .reshape(2, 50, 3)
+        .astype(np.float32)
+    )
+    cloud = torch.from_numpy(np.concatenate([xyz, np.zeros_like(xyz)], -1))
     # a point at level L of an axis with n levels lies in cell L * g // n
+    levels = np.stack(
+        [
+            discretize(
+                xyz[..., i].astype(np.float64), **dataclasses.asdict(cfg.tokenizer.attribute(a))
+            )
+            for i, a in enumerate(ATTRIBUTES[:3])
+        ],
+        -1,
+    )
     cell = levels * g // np.array(n_levels)
     expect = np.zeros((2, 3, g, g))
     for b in range(2):
