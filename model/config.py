@@ -67,7 +67,9 @@ class ModelConfig:
     #: the cloud's three silhouettes (its occupancy seen along x, y and z, each a grid of
     #: this many cells a side, in the tokenizer's levels) added to the pooled condition
     #: through a zero-initialized linear map (0: off): the hair's extent handed to every
-    #: token, not left for the Perceiver's latents to learn
+    #: token, not left for the Perceiver's latents to learn. 16 in ``tiny`` (README:
+    #: 30-minute Chamfer 0.0071-0.0103 over four seeds, median 0.0084, against 0.0085-0.0112,
+    #: median 0.0098, without)
     silhouettes: int = 0
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
@@ -163,6 +165,7 @@ def tiny() -> TrainConfig:
         ordinal_output=True,
         card_structure=True,
         position_cascade=True,
+        silhouettes=16,
         condition=ConditionConfig(
             n_latents=32, width=128, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=1024
         ),
