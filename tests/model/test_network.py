@@ -20,7 +20,7 @@ from model.tokenizer import (
     POINT,
     SOS,
     build_sequence,
-    discretize,
+    encode_points,
 )
 
 torch.set_num_threads(2)
@@ -213,7 +213,7 @@ def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
 
 
 def test_silhouettes_are_the_clouds_occupancy_seen_along_each_axis_in_runs_of_levels():
-    g = 16  # x and z's junctions at +-0.1 and -0.15/0.1 are cell boundaries at 16
+    g = 16  # every interval junction of x, y and z is a cell boundary at 16
     cfg = dataclasses.replace(tiny().model, silhouettes=g)
     torch.manual_seed(0)
     model = HairTransformer(cfg).train()
@@ -231,16 +231,10 @@ def test_silhouettes_are_the_clouds_occupancy_seen_along_each_axis_in_runs_of_le
         .astype(np.float32)
     )
     cloud = torch.from_numpy(np.concatenate([xyz, np.zeros_like(xyz)], -1))
-    # a point at level L of an axis with n levels lies in cell L * g // n
-    levels = np.stack(
-        [
-            discretize(
-                xyz[..., i].astype(np.float64), **dataclasses.asdict(cfg.tokenizer.attribute(a))
-            )
-            for i, a in enumerate(ATTRIBUTES[:3])
-        ],
-        -1,
-    )
+    # a point at level L (the tokenizer's) of an axis with n levels lies in cell L * g // n
+    flat = xyz.reshape(-1, 3).astype(np.float64)
+    zeros = np.zeros(len(flat))
+    levels = encode_points(flat, zeros, zeros, cfg.tokenizer)[:, :3].reshape(2, 50, 3)
     cell = levels * g // np.array(n_levels)
     expect = np.zeros((2, 3, g, g))
     for b in range(2):
