@@ -10,7 +10,8 @@ control points/s with its cache (38 ms each) and 2/s without.
 
 The floor, measured in the same run: one matrix-vector product over as many fp32 weights
 as a decoding step reads (:func:`step_weights`). At batch 1 every step streams all of
-them from memory, so no change to the sampler's Python can take a step under it.
+them from memory, so no change to the sampler's Python can take a step under it. Every
+step also reads the KV cache (:func:`kv_floats`), at the same rate: the second floor.
 """
 
 from __future__ import annotations
@@ -50,6 +51,14 @@ def step_weights(model: HairTransformer) -> int:
     parts += [model.point_encoder]
     parts += [getattr(model, name, None) for name in ("ordinal_proj", "local_embed")]
     return sum(p.numel() for m in parts if m is not None for p in m.parameters())
+
+
+def kv_floats(cfg, n_tokens: int) -> int:
+    """Floats of keys and values a decoding step reads on average over a sequence of
+    ``n_tokens`` tokens (SOS, then ``n_tokens - 1`` steps): the step that appends token j
+    attends, in every layer, over the condition tokens and tokens 0 to j."""
+    mean_length = cfg.condition.n_latents + 1 + n_tokens / 2
+    return round(2 * cfg.n_layers * cfg.d_model * mean_length)
 
 
 def streaming_floor(n_floats: int, width: int, repeats: int = 20) -> float:
@@ -108,10 +117,17 @@ def main() -> None:
             )
             n_w = step_weights(model)
             floor = streaming_floor(n_w, cfg.d_model)
+            n_kv = kv_floats(cfg, args.tokens)
+            kv_floor = floor * n_kv / n_w
             print(
                 f"       floor: reading the step's {4 * n_w / 1e6:.0f} MB of fp32 weights once takes "
                 f"{1000 * floor:.2f} ms now ({4 * n_w / 1e9 / floor:.1f} GB/s); the cached fp32 step "
                 f"is {1 / cached / floor:.2f}x that"
+            )
+            print(
+                f"       with the KV cache too ({4 * n_kv / 1e6:.0f} MB read per step on average "
+                f"over {args.tokens} tokens, at that rate): {1000 * (floor + kv_floor):.2f} ms; "
+                f"the cached fp32 step is {1 / cached / (floor + kv_floor):.2f}x that"
             )
     evaluate_seconds(args.tokens)
 

@@ -1,11 +1,12 @@
-"""The sampling benchmark's floor counts the weights a decoding step really reads."""
+"""The sampling benchmark's floors count the weights and the KV cache a decoding step
+really reads."""
 
 from __future__ import annotations
 
 import torch
 from torch import nn
 
-from benchmarks.sample import step_weights
+from benchmarks.sample import kv_floats, step_weights
 from model.config import tiny
 from model.network import HairTransformer
 from model.tokenizer import POINT
@@ -33,3 +34,20 @@ def test_step_weights_are_those_of_the_layers_one_decoding_step_runs():
             h.remove()
     assert ran, "no linear layer ran"
     assert step_weights(model) == sum(p.numel() for m in ran for p in m.parameters())
+
+
+def test_kv_floats_are_the_mean_keys_and_values_each_step_attends_over():
+    torch.manual_seed(0)
+    cfg = tiny().model
+    model = HairTransformer(cfg).eval()
+    n_tokens = 9
+    read = []
+    with torch.inference_mode():
+        _, state = model.start(torch.randn(1, 64, 6), capacity=n_tokens)
+        for _ in range(n_tokens - 1):
+            model.step(state, torch.tensor([POINT]), torch.zeros(1, 5, dtype=torch.long))
+            # each layer's keys and values so far, all of which the step attended over
+            read.append(
+                sum(2 * c["n"] * c["k"].shape[1] * c["k"].shape[3] for c in state["caches"])
+            )
+    assert kv_floats(cfg, n_tokens) == round(sum(read) / len(read))
