@@ -17,8 +17,9 @@ default docs/) and prints, as its last line, one JSON object with the figures th
 quotes. ``val_ce_shuffled`` is the validation CE with every hairstyle given another one's
 cloud: the gap to ``val_ce`` is what the model takes from its condition.
 
-``--reuse-model`` skips training and scores the model the last run left in .bench/ (with
-``--sample``, under other sampling rules): the same figures for the same weights.
+``--reuse-model`` skips training and scores the model the last run left in .bench/, or the
+one in ``--model`` (with ``--sample``, under other sampling rules): the same figures for the
+same weights.
 ``--prefix-cards K`` gives every test hairstyle's first K true cards and lets the model
 generate the rest: how much of the error lies in how a hairstyle starts.
 ``--sample '{"best_of": 4}'`` decodes 4 candidates per cloud and keeps the one nearest
@@ -119,6 +120,11 @@ def main() -> None:
     ap.add_argument(
         "--reuse-model", action="store_true", help="score the last run's model, no training"
     )
+    ap.add_argument(
+        "--model",
+        default=str(CACHE / "learn-model"),
+        help="the folder the model is trained into (and scored from, with --reuse-model)",
+    )
     ap.add_argument("--sample", default="{}", help="JSON of SampleConfig fields to override")
     ap.add_argument(
         "--prefix-cards",
@@ -138,7 +144,7 @@ def main() -> None:
         (data / "DONE").write_text("ok\n")
     built = time.perf_counter() - t0
     cfg = load_config(args.preset, json.loads(args.override))
-    out = CACHE / "learn-model"
+    out = Path(args.model)
     if args.reuse_model:
         if not (metrics_path(out).exists() and model_path(out).exists()):
             raise SystemExit(f"--reuse-model: no trained model in {out}; run without it first")
@@ -174,7 +180,8 @@ def main() -> None:
     print(
         f"build {built:.0f} s, train {metrics['seconds'] / 60:.1f} min "
         f"({metrics['steps']} steps), sampling + scoring {sampled:.0f} s; "
-        f"failures {ev['failures']}; best_of kept another candidate for {ev['explored_kept']}"
+        f"failures {ev['failures']}; best_of kept another candidate for {ev['explored_kept']}; "
+        f"copies cut per hairstyle {ev['copies']}"
     )
     print(
         json.dumps(
