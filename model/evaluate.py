@@ -159,6 +159,8 @@ def evaluate(
             "points_pred": len(g.points),
             "tokens": g.n_tokens,
             "ended": g.ended,
+            # cards the copy rule cut and left out (SampleConfig.copy_points)
+            "copies": g.events.get("copy", 0),
             # with SampleConfig.best_of: the candidate kept and its Chamfer to the cloud
             "candidate": g.candidate,
             "fit": g.fit,
@@ -258,7 +260,7 @@ def summarize(rows: list[dict], failures: dict, seconds: float) -> dict:
     out["model"].update(
         {f"card_{k}": _stat(r.get(f"model_card_{k}") for r in rows) for k in METRICS}
     )
-    for k in ("cards_true", "cards_pred", "tokens", "tokens_per_triangle"):
+    for k in ("cards_true", "cards_pred", "copies", "tokens", "tokens_per_triangle"):
         out[k] = _stat(r[k] for r in rows)
     med = {m: (out[m]["chamfer"] or {}).get("median") for m in METHODS}
     out["model_beats"] = {

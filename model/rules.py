@@ -52,6 +52,16 @@ class SampleConfig:
     #: points of the card fitted by the extrapolating spline
     spline_window: int = 8
     eos_after_cards: int = 10
+    #: a card whose first ``copy_points`` points repeat, level for level, the first points
+    #: of an earlier card of the same hairstyle is a copy (0: off, the default). Greedy
+    #: decoding falls into loops, the same card from the same root again and again, and
+    #: no true card is one at 6 points (none of 53,491 generated cards nor of the real
+    #: VRoid files' 179; tests/model/test_oracle.py). A copy ends at once (MOS), is left
+    #: out of the output, and the next root is drawn at ``copy_temperature``. Off because
+    #: it did not help on the whole: on two 30-minute models it moved the median Chamfer
+    #: by -0.0002 and +0.0012 (README, "Copies")
+    copy_points: int = 0
+    copy_temperature: float = 1.0
     root_check: bool = True
     root_threshold: float = 0.03
     root_candidates: int = 10
@@ -61,7 +71,7 @@ class SampleConfig:
     hard_stop: int = 100
 
 
-EVENTS = ("mos", "spline_stop", "root_fixed", "hard_stop", "eos_ignored")
+EVENTS = ("mos", "spline_stop", "root_fixed", "hard_stop", "eos_ignored", "copy")
 
 
 @cache
@@ -100,6 +110,12 @@ class Rules:
         self.events = np.zeros((b, len(EVENTS)), dtype=np.int64)
         self.cards: list[list[list[np.ndarray]]] = [[] for _ in range(b)]
         self.current: list[list[np.ndarray]] = [[] for _ in range(b)]
+        # the copy rule: each sequence's card openings (the bytes of the first
+        # ``copy_points`` position levels), whether its open card is a copy, and whether its
+        # next root is drawn at ``copy_temperature``
+        self.openings: list[set[bytes]] = [set() for _ in range(b)]
+        self.copying = np.zeros(b, dtype=bool)
+        self.explore = np.zeros(b, dtype=bool)
 
     def xyz(self, levels: np.ndarray) -> np.ndarray:
         """(n, 3) positions of (n, >=3) levels."""
@@ -127,6 +143,7 @@ class Rules:
         hard = ~eos & ~mos & (self.cur_len >= cfg.hard_stop) if cfg.length_norm else mos & False
         kind[hard] = MOS
         self.events[:, EVENTS.index("hard_stop")] += hard & ~self.done
+        kind[self.copying] = MOS  # a copy ends now, whatever the heads say
         kind[self.done] = EOS
         return kind
 
@@ -171,17 +188,33 @@ class Rules:
         return kind
 
     def record(self, kind: np.ndarray, levels: np.ndarray) -> None:
-        """Append points, close cards at MOS / EOS, finish sequences at EOS."""
+        """Append points, close cards at MOS / EOS (a copy is dropped), finish sequences
+        at EOS."""
+        m = self.cfg.copy_points
         for i in np.nonzero(~self.done)[0]:
             if kind[i] == POINT:
                 self.current[i].append(levels[i])
                 self.cur_xyz[i, self.cur_len[i] % self.window] = self.xyz(levels[i : i + 1])[0]
                 self.cur_len[i] += 1
+                self.explore[i] = False  # its root is drawn
+                if self.cur_len[i] == m:
+                    self._check_copy(i, m)
                 continue
-            if self.current[i]:
+            if self.current[i] and not self.copying[i]:
                 self.cards[i].append(self.current[i])
-                self.current[i] = []
-                self.cur_len[i] = 0
                 self.n_done[i] += 1
+            self.current[i] = []
+            self.cur_len[i] = 0
+            self.explore[i] = self.copying[i]
+            self.copying[i] = False
             if kind[i] == EOS:
                 self.done[i] = True
+
+    def _check_copy(self, i: int, m: int) -> None:
+        """Whether sequence i's open card, ``m`` points long, opens as an earlier card did."""
+        key = np.asarray(self.current[i])[:, :3].tobytes()
+        if key in self.openings[i]:
+            self.copying[i] = True
+            self.events[i, EVENTS.index("copy")] += 1
+        else:
+            self.openings[i].add(key)

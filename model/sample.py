@@ -9,6 +9,9 @@ each switchable:
 - root verification: a card's first point farther than 0.03 from the input cloud is
   replaced by the first of the 10 most probable xyz combinations within 0.03 (else the
   nearest of them);
+- copies (``copy_points``, off by default): a card that opens as an earlier card of the
+  hairstyle did (its first 6 points, level for level) ends at once and is left out, and
+  the next root is drawn at ``copy_temperature``;
 - classifier-free guidance (``guidance``, :class:`Guided`), off by default;
 - best of K (``best_of``, off by default): K candidates per cloud, the one nearest the
   cloud kept;
@@ -239,6 +242,7 @@ def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> 
         for t in np.unique(root_t)
         if t != cfg.temperature
     ]
+    copy_cfg = dataclasses.replace(cfg, temperature=cfg.copy_temperature)
     groups = [(0,), (1,), (2,)] if model.position_cascade else [(0, 1, 2)]
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
@@ -259,6 +263,9 @@ def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> 
         if root_cfgs and rules.opening.any():
             opening = torch.from_numpy(rules.opening).to(device)
             drawn = [(rows & opening, rc) for rows, rc in root_cfgs]
+        if rules.explore.any():  # after a copy (the copy rule), whatever the row's own
+            rows = torch.from_numpy(rules.explore & rules.opening).to(device)
+            drawn.append((rows, copy_cfg))
         for axes in groups:  # x, y, z: at once, or one after another (position_cascade)
             for a, lg in zip(axes, model.position_logits(f, levels, axes), strict=True):
                 levels[:, a] = _pick(lg.float(), cfg, gen)
@@ -283,7 +290,8 @@ def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> 
         f = model.step(state, kinds, levels * (kinds == POINT)[:, None])
     out = []
     for i in range(b):
-        cards = rules.cards[i] + ([rules.current[i]] if rules.current[i] else [])
+        open_card = [rules.current[i]] if rules.current[i] and not rules.copying[i] else []
+        cards = rules.cards[i] + open_card
         events = dict(zip(EVENTS, rules.events[i].tolist(), strict=True))
         ended = "eos" if rules.done[i] else "max_tokens"
         out.append(_decode(cards, tok, cfg, int(n_tokens[i]), events, ended))

@@ -1,7 +1,7 @@
 """The inference rules against the truth: an oracle that predicts each next true token.
 
 Fed the true sequences of a built corpus as if a model had predicted them, the sampler's
-rules (MOS, the spline stop, EOS after 10 cards, root verification, length
+rules (MOS, the spline stop, EOS after 10 cards, root verification, copies, length
 normalization) must leave every true hairstyle as it is. A rule that cuts true cards
 would judge every model by a wrong yardstick.
 """
@@ -23,8 +23,13 @@ from model.tokenizer import (
     decode_points,
     encode_points,
 )
+from pipeline.build import chain
+from pipeline.io import input_files
 from pipeline.layout import default_clouds
+from pipeline.params import default_params
 from pipeline.readers import find_cloud, iter_hairstyles
+from pipeline.records import Rejected
+from pipeline.runner import SourceFile, apply_chain
 
 #: a logit far beyond any threshold
 SURE = 30.0
@@ -83,18 +88,17 @@ class Oracle:
         return self._one_hot(f, 4)
 
 
-def test_true_hairstyles_pass_every_rule_unchanged(built):
+def assert_unchanged_by_every_rule(truths, inputs) -> int:
+    """Feed the true hairstyles through the sampler with every rule on (the defaults),
+    ``inputs`` their clouds for root verification; returns the true points fed."""
     tok = TokenizerConfig()
-    truths = list(iter_hairstyles(built))
-    assert len(truths) >= 8
-    clouds = default_clouds(built)
     seqs, levels = [], []
     for h in truths:
         lv = encode_points(h.points, h.width, h.thickness, tok)
         levels.append(lv)
         seqs.append(build_sequence(lv, h.card_length, tok))
-    inputs = [find_cloud(clouds, h.ident.hairstyle_id)[:, :3] for h in truths]
-    cfg = SampleConfig(temperature=0.0)  # every rule on, the defaults
+    # every rule on: the defaults, and the copy rule (off by default) at its 6 points
+    cfg = SampleConfig(temperature=0.0, copy_points=6)
     assert cfg.mos and cfg.spline_stop and cfg.root_check and cfg.length_norm
     out = generate(Oracle(seqs, tok), torch.zeros(len(truths), 1, 6), cfg, input_points=inputs)
     for h, lv, seq, g in zip(truths, levels, seqs, out, strict=True):
@@ -106,8 +110,30 @@ def test_true_hairstyles_pass_every_rule_unchanged(built):
             "root_fixed": 0,
             "hard_stop": 0,
             "eos_ignored": 0,
+            "copy": 0,
         }, h.ident.source
         np.testing.assert_array_equal(g.card_length, h.card_length)
         want = decode_points(lv, tok)
         np.testing.assert_array_equal(np.column_stack([g.points, g.width, g.thickness]), want)
-    assert (np.concatenate([s.kind for s in seqs]) == POINT).sum() > 10_000
+    return int((np.concatenate([s.kind for s in seqs]) == POINT).sum())
+
+
+def test_true_hairstyles_pass_every_rule_unchanged(built):
+    truths = list(iter_hairstyles(built))
+    assert len(truths) >= 8
+    clouds = default_clouds(built)
+    inputs = [find_cloud(clouds, h.ident.hairstyle_id)[:, :3] for h in truths]
+    assert assert_unchanged_by_every_rule(truths, inputs) > 10_000
+
+
+def test_real_vroid_hairstyles_pass_every_rule_unchanged(real_vroid):
+    # real hair shares roots and runs cards side by side far more than the generator's
+    # (README, "Copies"): the rules must leave it as it is too. Every valid card kept;
+    # each hairstyle's own control points stand in for its cloud
+    params = default_params().replace(gates={"min_recall": 0.0})
+    records = [
+        apply_chain(SourceFile(real_vroid / f, f), chain(), params) for f in input_files(real_vroid)
+    ]
+    truths = [r for r in records if not isinstance(r, Rejected)]
+    assert len(truths) >= 3
+    assert assert_unchanged_by_every_rule(truths, [h.points for h in truths]) > 2_000

@@ -141,6 +141,33 @@ def test_root_verification_takes_the_candidate_near_the_cloud():
     assert np.abs(plain.points[0] - far).max() < 0.01
 
 
+def test_a_copy_of_an_earlier_card_ends_at_once_is_dropped_and_the_next_root_is_drawn():
+    # every 10 steps the same card of 9 points from the same root: greedy decoding's loop.
+    # Each position's second choice lies 0.02 along x: what a drawn root can take instead
+    def same_card(t):
+        y = 0.3 - 0.004 * (t % 10)
+        return (0.0, y, 0.0, 0.02, y, 0.0)
+
+    model = Scripted(path=same_card, mos_at=set(range(9, 400, 10)))
+    cfg = dataclasses.replace(BASE, max_tokens=400, copy_points=6, copy_temperature=1.0, seed=3)
+    g = _run(model, cfg)
+    plain = _run(model, dataclasses.replace(cfg, copy_points=0))
+    plain_starts = np.cumsum(plain.card_length) - plain.card_length
+    assert plain.events["copy"] == 0 and len(plain.card_length) > 30
+    assert len({tuple(p) for p in plain.points[plain_starts]}) == 1
+    # with the rule: no two kept cards of 6 points or more open alike
+    starts = np.cumsum(g.card_length) - g.card_length
+    openings = [
+        g.points[s : s + 6].tobytes() for s, n in zip(starts, g.card_length, strict=True) if n >= 6
+    ]
+    assert len(set(openings)) == len(openings) >= 1
+    assert g.events["copy"] >= 5
+    # the roots after a copy are drawn: some took the second choice; greedy elsewhere
+    assert (np.abs(g.points[starts, 0] - 0.02) < 0.002).any()
+    assert (np.abs(plain.points[:, 0]) < 0.002).all()
+    assert g.card_length[0] == plain.card_length[0] == 9
+
+
 def test_length_normalization():
     model = Scripted(path=_line)
     g = _run(model, dataclasses.replace(BASE, max_tokens=130))
