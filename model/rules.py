@@ -59,7 +59,7 @@ class SampleConfig:
     #: VRoid files' 179; tests/model/test_oracle.py). A copy ends at once (MOS), is left
     #: out of the output, and the next root is drawn at ``copy_temperature``. Off because
     #: it did not help on the whole: on two 30-minute models it moved the median Chamfer
-    #: by -0.0002 and +0.0012 (README, "Copies")
+    #: by -0.0002 and +0.0012 (README, "The copy rule")
     copy_points: int = 0
     copy_temperature: float = 1.0
     root_check: bool = True

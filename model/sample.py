@@ -263,7 +263,7 @@ def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> 
         if root_cfgs and rules.opening.any():
             opening = torch.from_numpy(rules.opening).to(device)
             drawn = [(rows & opening, rc) for rows, rc in root_cfgs]
-        if rules.explore.any():  # after a copy (the copy rule), whatever the row's own
+        if rules.explore.any():  # after a copy (the copy rule), over the row's own root_cfgs
             rows = torch.from_numpy(rules.explore & rules.opening).to(device)
             drawn.append((rows, copy_cfg))
         for axes in groups:  # x, y, z: at once, or one after another (position_cascade)
