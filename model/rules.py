@@ -57,9 +57,10 @@ class SampleConfig:
     #: decoding falls into loops, the same card from the same root again and again, and
     #: no true card is one at 6 points (none of 53,491 generated cards nor of the real
     #: VRoid files' 179; tests/model/test_oracle.py). A copy ends at once (MOS), is left
-    #: out of the output, and the next root is drawn at ``copy_temperature``. Off because
-    #: it did not help on the whole: on two 30-minute models it moved the median Chamfer
-    #: by -0.0002 and +0.0012 (README, "The copy rule")
+    #: out of the output, and the next root is drawn at ``copy_temperature``. Off until
+    #: it is scored on more seeds: on three 30-minute models it cut the samples that
+    #: collapse onto one strand (Chamfer over 0.02) from 7 to 3 of 60, and moved the
+    #: median Chamfer by -0.0002, +0.0012 and +0.0001 (README, "The copy rule")
     copy_points: int = 0
     copy_temperature: float = 1.0
     root_check: bool = True
