@@ -160,7 +160,7 @@ def evaluate(
             "tokens": g.n_tokens,
             "ended": g.ended,
             # cards the copy rule cut and left out (SampleConfig.copy_points)
-            "copies": g.events.get("copy", 0),
+            "copies": g.events["copy"],
             # with SampleConfig.best_of: the candidate kept and its Chamfer to the cloud
             "candidate": g.candidate,
             "fit": g.fit,

@@ -212,7 +212,8 @@ class Rules:
                 self.done[i] = True
 
     def _check_copy(self, i: int, m: int) -> None:
-        """Whether sequence i's open card, ``m`` points long, opens as an earlier card did."""
+        """Mark sequence i's open card, ``m`` points long, a copy if it opens as an earlier
+        card did; else remember its opening."""
         key = np.asarray(self.current[i])[:, :3].tobytes()
         if key in self.openings[i]:
             self.copying[i] = True

@@ -89,8 +89,9 @@ class Oracle:
 
 
 def assert_unchanged_by_every_rule(truths, inputs) -> int:
-    """Feed the true hairstyles through the sampler with every rule on (the defaults),
-    ``inputs`` their clouds for root verification; returns the true points fed."""
+    """Feed the true hairstyles through the sampler with every rule on (the defaults and
+    the copy rule), ``inputs`` their clouds for root verification; returns the true points
+    fed."""
     tok = TokenizerConfig()
     seqs, levels = [], []
     for h in truths:
