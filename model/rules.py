@@ -53,15 +53,16 @@ class SampleConfig:
     spline_window: int = 8
     eos_after_cards: int = 10
     #: a card whose first ``copy_points`` points repeat, level for level, the first points
-    #: of an earlier card of the same hairstyle is a copy (0: off, the default). Greedy
-    #: decoding falls into loops, the same card from the same root again and again, and
-    #: no true card is one at 6 points (none of 53,491 generated cards nor of the real
-    #: VRoid files' 179; tests/model/test_oracle.py). A copy ends at once (MOS), is left
-    #: out of the output, and the next root is drawn at ``copy_temperature``. Off until
-    #: it is scored on more seeds: on three 30-minute models it cut the samples that
-    #: collapse onto one strand (Chamfer over 0.02) from 7 to 3 of 60, and moved the
-    #: median Chamfer by -0.0002, +0.0012 and +0.0001 (README, "The copy rule")
-    copy_points: int = 0
+    #: of an earlier card of the same hairstyle is a copy (0: off). Greedy decoding falls
+    #: into loops, the same card from the same root again and again, and no true card is
+    #: one at 6 points (none of 53,491 generated cards nor of the real VRoid files' 179;
+    #: tests/model/test_oracle.py). A copy ends at once (MOS), is left out of the output,
+    #: and the next root is drawn at ``copy_temperature``. On by default since it was
+    #: scored on five 30-minute models: the samples that collapse onto one strand
+    #: (Chamfer over 0.02) went from 15 to 7 of 100, the mean Chamfer fell on three models,
+    #: held on one and rose on one, and the median moved by -0.0018 to +0.0012
+    #: (README, "The copy rule")
+    copy_points: int = 6
     copy_temperature: float = 1.0
     root_check: bool = True
     root_threshold: float = 0.03

@@ -9,9 +9,9 @@ each switchable:
 - root verification: a card's first point farther than 0.03 from the input cloud is
   replaced by the first of the 10 most probable xyz combinations within 0.03 (else the
   nearest of them);
-- copies (``copy_points``, off by default): a card that opens as an earlier card of the
-  hairstyle did (its first 6 points, level for level) ends at once and is left out, and
-  the next root is drawn at ``copy_temperature``;
+- copies (``copy_points``, on by default; 0 turns it off): a card that opens as an
+  earlier card of the hairstyle did (its first 6 points, level for level) ends at once
+  and is left out, and the next root is drawn at ``copy_temperature``;
 - classifier-free guidance (``guidance``, :class:`Guided`), off by default;
 - best of K (``best_of``, off by default): K candidates per cloud, the one nearest the
   cloud kept;
