@@ -11,6 +11,7 @@ stages:
     - pipeline/frames.py
     - pipeline/glb.py
     - pipeline/gltf.py
+    - pipeline/libm.py
     - pipeline/params.py
     - pipeline/shapes.py
     - schemas/__init__.py
@@ -239,6 +240,7 @@ stages:
     - pipeline/frames.py
     - pipeline/io.py
     - pipeline/layout.py
+    - pipeline/libm.py
     - pipeline/params.py
     - pipeline/provenance.py
     - pipeline/records.py
@@ -322,6 +324,7 @@ stages:
     - pipeline/frames.py
     - pipeline/io.py
     - pipeline/layout.py
+    - pipeline/libm.py
     - pipeline/params.py
     - pipeline/provenance.py
     - pipeline/readers.py

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline import libm
 from pipeline.arrays import card_index, card_offsets
 from pipeline.frames import Frames, frames
 
@@ -81,8 +82,8 @@ def ring_vertices(
     if other.any():
         ang = 2.0 * np.pi * np.arange(kmax)[None, :] / k[other][:, None]  # (o, kmax)
         out[other] += (
-            np.cos(ang)[..., None] * (hw * om)[other][:, None, :]
-            + np.sin(ang)[..., None] * (ht * ps)[other][:, None, :]
+            libm.cos(ang)[..., None] * (hw * om)[other][:, None, :]
+            + libm.sin(ang)[..., None] * (ht * ps)[other][:, None, :]
         )
     return out
 

@@ -7,9 +7,12 @@ bundled at a shared tip.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from pipeline import libm
 
 #: reference body height (metres) of the VRoid-like skeleton below
 BODY_HEIGHT = 1.6
@@ -70,8 +73,8 @@ def curve(rng, head_c, radius, phi, theta0, theta_exit, length, n, flare, curl, 
 
     Returns (n, 3) points (metres) at equal arc length.
     """
-    e_out = np.array([np.sin(phi), 0.0, np.cos(phi)])
-    e_side = np.array([np.cos(phi), 0.0, -np.sin(phi)])
+    e_out = np.array([math.sin(phi), 0.0, math.cos(phi)])
+    e_side = np.array([math.cos(phi), 0.0, -math.sin(phi)])
     steps = 400
     ds = length / steps
     arc_len = max(radius * (theta_exit - theta0), 0.0)
@@ -80,20 +83,20 @@ def curve(rng, head_c, radius, phi, theta0, theta_exit, length, n, flare, curl, 
     v = np.empty(steps + 1)
     on = s <= arc_len
     th = theta0 + s[on] / radius
-    h[on] = radius * np.sin(th)
-    v[on] = radius * np.cos(th)
+    h[on] = radius * libm.sin(th)
+    v[on] = radius * libm.cos(th)
     off = ~on
     if off.any():
-        h0, v0 = radius * np.sin(theta_exit), radius * np.cos(theta_exit)
+        h0, v0 = radius * math.sin(theta_exit), radius * math.cos(theta_exit)
         g_exit = np.pi / 2 - theta_exit
         sf = s[off] - arc_len
         fall = max(length - arc_len, 1e-9)
-        gamma = flare + (g_exit - flare) * np.exp(-sf / 0.03) + curl * (sf / fall) ** 3
-        dh = np.sin(gamma) * ds
-        dv = -np.cos(gamma) * ds
+        gamma = flare + (g_exit - flare) * libm.exp(-sf / 0.03) + curl * libm.power(sf / fall, 3.0)
+        dh = libm.sin(gamma) * ds
+        dv = -libm.cos(gamma) * ds
         h[off] = h0 + np.cumsum(dh)
         v[off] = v0 + np.cumsum(dv)
-    lateral = sway * np.sin(np.pi * s / length * rng.uniform(0.5, 1.5))
+    lateral = sway * libm.sin(np.pi * s / length * rng.uniform(0.5, 1.5))
     dense = (
         head_c
         + h[:, None] * e_out
@@ -108,7 +111,7 @@ def curve(rng, head_c, radius, phi, theta0, theta_exit, length, n, flare, curl, 
 
 def profile(n, w0, t0, apex_tip):
     s = np.linspace(0.0, 1.0, n)
-    w = w0 * (1.0 - 0.8 * s**1.4)
+    w = w0 * (1.0 - 0.8 * libm.power(s, 1.4))
     t = t0 * (1.0 - 0.6 * s)
     if apex_tip:
         w[-1] = 0.0

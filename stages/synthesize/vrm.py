@@ -8,9 +8,11 @@ real one that readers must apply.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 
+from pipeline import libm
 from pipeline.glb import GlbWriter
 from pipeline.gltf import node_matrix
 from stages.synthesize.design import BODY_HEIGHT, HEAD_CENTER, HEAD_RADIUS, SKELETON, Character
@@ -24,19 +26,60 @@ GENERATOR = "animehair synthesize"
 HAIR_MATERIALS = [f"N00_000_Hair_00_HAIR_0{i} (Instance)" for i in (1, 2, 3)]
 
 
-def body_mesh(scale: float):
+def _cylinder(radius: float, height: float, sections: int) -> tuple[np.ndarray, np.ndarray]:
+    """A closed cylinder along z, centred on the origin, faces wound outwards. Its ring
+    comes from :mod:`pipeline.libm`, not numpy's trigonometry (trimesh's cylinder uses
+    numpy's, whose last bits depend on the CPU)."""
+    ang = 2.0 * np.pi * np.arange(sections) / sections
+    ring = np.column_stack([radius * libm.cos(ang), radius * libm.sin(ang)])
+    half = height / 2.0
+    verts = np.concatenate(
+        [
+            [[0.0, 0.0, -half], [0.0, 0.0, half]],
+            np.column_stack([ring, np.full(sections, -half)]),
+            np.column_stack([ring, np.full(sections, half)]),
+        ]
+    )
+    i = np.arange(sections)
+    j = (i + 1) % sections
+    lo, hi = 2 + i, 2 + sections + i
+    lo_next, hi_next = 2 + j, 2 + sections + j
+    faces = np.concatenate(
+        [
+            np.column_stack([np.zeros(sections, np.int64), lo_next, lo]),  # bottom cap
+            np.column_stack([np.ones(sections, np.int64), hi, hi_next]),  # top cap
+            np.column_stack([lo, lo_next, hi_next]),  # side
+            np.column_stack([lo, hi_next, hi]),
+        ]
+    )
+    return verts, faces
+
+
+def body_mesh(scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """A T-posed body (head, torso, arms, legs, feet, neck) of boxes, cylinders and an
+    icosphere, in metres; exact arithmetic and :mod:`pipeline.libm` only, so that its
+    bytes are the same on every CPU."""
     import trimesh
 
+    def box(extents) -> tuple[np.ndarray, np.ndarray]:
+        m = trimesh.creation.box(extents=extents)
+        return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+
+    head = trimesh.creation.icosphere(subdivisions=2, radius=HEAD_RADIUS * 0.97)
+    arms = _cylinder(0.05, 1.3, 10)
+    # exact quarter turns: the arms' cylinder along x, the legs' and the neck's along y
+    along_x = (arms[0][:, [2, 1, 0]] * [1.0, 1.0, -1.0], arms[1])
     parts = [
-        trimesh.creation.icosphere(subdivisions=2, radius=HEAD_RADIUS * 0.97),
-        trimesh.creation.box(extents=(0.3, 0.45, 0.18)),
-        trimesh.creation.cylinder(radius=0.05, height=1.3, sections=10),  # arms, T-pose
-        trimesh.creation.cylinder(radius=0.065, height=0.85, sections=10),
-        trimesh.creation.cylinder(radius=0.065, height=0.85, sections=10),
-        trimesh.creation.box(extents=(0.1, 0.06, 0.24)),
-        trimesh.creation.box(extents=(0.1, 0.06, 0.24)),
-        trimesh.creation.cylinder(radius=0.04, height=0.12, sections=10),  # neck
+        (np.asarray(head.vertices, float), np.asarray(head.faces, np.int64)),
+        box((0.3, 0.45, 0.18)),
+        along_x,
     ]
+    for radius, height in ((0.065, 0.85), (0.065, 0.85)):
+        v, f = _cylinder(radius, height, 10)
+        parts.append((v[:, [0, 2, 1]] * [1.0, -1.0, 1.0], f))
+    parts += [box((0.1, 0.06, 0.24)), box((0.1, 0.06, 0.24))]
+    v, f = _cylinder(0.04, 0.12, 10)
+    parts.append((v[:, [0, 2, 1]] * [1.0, -1.0, 1.0], f))  # neck
     moves = [
         HEAD_CENTER - [0, 0.005, 0],
         [0.0, 1.12, 0.0],
@@ -47,13 +90,12 @@ def body_mesh(scale: float):
         [-0.09, 0.03, 0.03],
         [0.0, 1.34, 0.0],
     ]
-    parts[2].apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
-    for i in (3, 4, 7):  # legs and neck stand along y
-        parts[i].apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-    for part, move in zip(parts, moves, strict=True):
-        part.apply_translation(move)
-    body = trimesh.util.concatenate(parts)
-    return body.vertices * scale, body.faces.astype(np.int64)
+    verts, faces, offset = [], [], 0
+    for (v, f), move in zip(parts, moves, strict=True):
+        verts.append(v + move)
+        faces.append(f + offset)
+        offset += len(v)
+    return np.concatenate(verts) * scale, np.concatenate(faces)
 
 
 def scalp_cap(scale: float):
@@ -156,7 +198,7 @@ def write_vrm(
         else:
             # an unskinned node transform that extract must apply
             hair_node["translation"] = [0.0, float(1.2 * scale), 0.0]
-            hair_node["rotation"] = [0.0, float(np.sin(0.1)), 0.0, float(np.cos(0.1))]
+            hair_node["rotation"] = [0.0, math.sin(0.1), 0.0, math.cos(0.1)]
             to_local = np.linalg.inv(node_matrix(hair_node))
         prims = []
         for mat_name, (verts, faces, uv) in hair_parts:

@@ -5,9 +5,11 @@ from __future__ import annotations
 import hashlib
 import json
 
+import numpy as np
+
 from pipeline.build import render_preview
 from pipeline.gltf import load_document
-from stages.synthesize import Kind, corpus_plan, synthesize
+from stages.synthesize import Kind, corpus_plan, synthesize, synthesize_character
 from stages.synthesize.vrm import BODY_NAME, HAIR_NODE, HAIRBACK_NAME
 from tests.conftest import small_params
 
@@ -24,6 +26,24 @@ def test_same_seed_same_bytes(tmp_path):
     other = small_params(n=6, seed=4)
     synthesize(tmp_path / "c", other.synthesize)
     assert _digest(tmp_path / "a") != _digest(tmp_path / "c")
+
+
+def test_bytes_do_not_depend_on_numpy_transcendentals(monkeypatch):
+    # numpy's float64 sin, cos, exp and power give other last bits on an AVX-512 CPU than
+    # elsewhere (pipeline.libm): the corpus, and every DVC hash after it, must not see
+    # them. Standing in for the other CPU, a numpy whose results are all a little off;
+    # the characters (irregular cards' polygons included) must come out byte for byte.
+    p = small_params(n=22, seed=5).synthesize
+    plan = corpus_plan(p)  # every kind, irregular cards among the defects
+    want = [synthesize_character(i, kind, p) for i, kind in enumerate(plan)]
+    assert {t["vrm_version"] for _, t in want} == {"0.x", "1.0"}
+    assert {t["skinned"] for _, t in want} == {True, False}
+    for name in ("sin", "cos", "tan", "exp", "log", "power", "arcsin", "arccos"):
+        orig = getattr(np, name)
+        monkeypatch.setattr(np, name, lambda *a, _f=orig, **k: _f(*a, **k) * (1 + 1e-6))
+    got = [synthesize_character(i, kind, p) for i, kind in enumerate(plan)]
+    for (data, truth), (data2, truth2) in zip(want, got, strict=True):
+        assert data == data2 and truth == truth2, truth["file"]
 
 
 def test_shares_set_the_kinds():
