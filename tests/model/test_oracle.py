@@ -89,8 +89,8 @@ class Oracle:
 
 
 def assert_unchanged_by_every_rule(truths, inputs) -> int:
-    """Feed the true hairstyles through the sampler with every rule on (the defaults and
-    the copy rule), ``inputs`` their clouds for root verification; returns the true points
+    """Feed the true hairstyles through the sampler with every rule on (the defaults, the
+    copy rule among them), ``inputs`` their clouds for root verification; returns the true points
     fed."""
     tok = TokenizerConfig()
     seqs, levels = [], []
@@ -98,7 +98,8 @@ def assert_unchanged_by_every_rule(truths, inputs) -> int:
         lv = encode_points(h.points, h.width, h.thickness, tok)
         levels.append(lv)
         seqs.append(build_sequence(lv, h.card_length, tok))
-    # every rule on: the defaults, and the copy rule (off by default) at its 6 points
+    # every rule on: the defaults, the copy rule among them (named here, so that a change
+    # of its default cannot switch it off in this test)
     cfg = SampleConfig(temperature=0.0, copy_points=6)
     assert cfg.mos and cfg.spline_stop and cfg.root_check and cfg.length_norm
     out = generate(Oracle(seqs, tok), torch.zeros(len(truths), 1, 6), cfg, input_points=inputs)
