@@ -65,21 +65,25 @@ def body_mesh(scale: float) -> tuple[np.ndarray, np.ndarray]:
         m = trimesh.creation.box(extents=extents)
         return np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
 
+    # exact quarter turns of a cylinder along z
+    def along_x(mesh):
+        return mesh[0][:, [2, 1, 0]] * [1.0, 1.0, -1.0], mesh[1]
+
+    def along_y(mesh):
+        return mesh[0][:, [0, 2, 1]] * [1.0, -1.0, 1.0], mesh[1]
+
     head = trimesh.creation.icosphere(subdivisions=2, radius=HEAD_RADIUS * 0.97)
-    arms = _cylinder(0.05, 1.3, 10)
-    # exact quarter turns: the arms' cylinder along x, the legs' and the neck's along y
-    along_x = (arms[0][:, [2, 1, 0]] * [1.0, 1.0, -1.0], arms[1])
+    leg, foot = along_y(_cylinder(0.065, 0.85, 10)), box((0.1, 0.06, 0.24))
     parts = [
         (np.asarray(head.vertices, float), np.asarray(head.faces, np.int64)),
         box((0.3, 0.45, 0.18)),
-        along_x,
+        along_x(_cylinder(0.05, 1.3, 10)),  # arms, T-pose
+        leg,
+        leg,
+        foot,
+        foot,
+        along_y(_cylinder(0.04, 0.12, 10)),  # neck
     ]
-    for radius, height in ((0.065, 0.85), (0.065, 0.85)):
-        v, f = _cylinder(radius, height, 10)
-        parts.append((v[:, [0, 2, 1]] * [1.0, -1.0, 1.0], f))
-    parts += [box((0.1, 0.06, 0.24)), box((0.1, 0.06, 0.24))]
-    v, f = _cylinder(0.04, 0.12, 10)
-    parts.append((v[:, [0, 2, 1]] * [1.0, -1.0, 1.0], f))  # neck
     moves = [
         HEAD_CENTER - [0, 0.005, 0],
         [0.0, 1.12, 0.0],
@@ -90,12 +94,10 @@ def body_mesh(scale: float) -> tuple[np.ndarray, np.ndarray]:
         [-0.09, 0.03, 0.03],
         [0.0, 1.34, 0.0],
     ]
-    verts, faces, offset = [], [], 0
-    for (v, f), move in zip(parts, moves, strict=True):
-        verts.append(v + move)
-        faces.append(f + offset)
-        offset += len(v)
-    return np.concatenate(verts) * scale, np.concatenate(faces)
+    verts, faces = trimesh.util.append_faces(
+        [v + move for (v, _), move in zip(parts, moves, strict=True)], [f for _, f in parts]
+    )
+    return verts * scale, faces.astype(np.int64)
 
 
 def scalp_cap(scale: float):
