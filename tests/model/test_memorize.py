@@ -28,8 +28,11 @@ from pipeline.surface import sample_points
 from stages.synthesize import Kind, synthesize
 from tests.conftest import small_params
 
-#: optimizer steps of the tiny preset that memorize four short hairstyles (about 3 min)
-STEPS = 500
+#: optimizer steps of the tiny preset that memorize four short hairstyles: 4.5 min on a
+#: 2-core AMD EPYC at 5,300 tokens/s. There, train CE is 0.05 at step 250 (0.002 at 250 of
+#: a 500-step run, whose cosine decays later), and greedy sampling gives the same card
+#: counts (the true ones) and Chamfer distances (0.0040-0.0043, every digit) as after 500
+STEPS = 250
 
 
 def _four_smallest(tmp_path):
