@@ -24,6 +24,12 @@ same weights.
 generate the rest: how much of the error lies in how a hairstyle starts.
 ``--sample '{"best_of": 4}'`` decodes 4 candidates per cloud and keeps the one nearest
 the cloud (``SampleConfig.best_of``); the default stays greedy, which the issue scores.
+
+Then the same model and sampling on the real VRoid hair files of ../shared/real-vroid
+(every valid card kept, each file a test hairstyle, the baselines drawn from the
+generated training split): whether what it learned from the generator carries over to
+real hair. Its sheet is ``learn_real_contact_sheet.png`` and its figures the JSON's
+``real`` (absent without ../shared).
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmarks.common import CACHE, REPO, corpus, parser, source_version
+from benchmarks.common import CACHE, REAL_VROID, REPO, corpus, in_process, parser, source_version
 from model import checkpoint
 from model.config import load_config
 from model.data import ShardDataset, bucketed
@@ -46,6 +52,7 @@ from model.sample import SampleConfig
 from model.tokenizer import encode_points
 from model.train import evaluate_loss, train
 from pipeline.build import build, reference_surface
+from pipeline.io import input_files
 from pipeline.layout import POINTCLOUDS_DIR, metrics_path, model_path
 from pipeline.params import default_params
 from pipeline.readers import iter_hairstyles
@@ -105,6 +112,41 @@ def plot_curve(history: list[dict], unigram: float, out: Path) -> None:
     fig.tight_layout()
     fig.savefig(out, dpi=90)
     plt.close(fig)
+
+
+def score_real(ckpt: Path, data: Path, sample: SampleConfig) -> dict | None:
+    """The model on the real hair files (all test hairstyles, every valid card kept),
+    the baselines from the generated build ``data``'s train split; None without them."""
+    if not REAL_VROID.exists():
+        return None
+    n = len(input_files(REAL_VROID))
+    params = in_process(default_params()).replace(
+        gates={"min_recall": 0.0}, shards={"test_size": n, "val_size": 0}
+    )
+    real = CACHE / f"learn-real-{source_version('schemas', 'pipeline', 'stages')}"
+    if not (real / "DONE").exists():
+        shutil.rmtree(real, ignore_errors=True)
+        build(REAL_VROID, real, params)
+        (real / "DONE").write_text("ok\n")
+    return evaluate(
+        ckpt,
+        real,
+        real / POINTCLOUDS_DIR,
+        CACHE / "learn-real-eval",
+        cfg=EvalConfig(n, "test", 0, sample, batch=n),
+        reference=reference_surface(REAL_VROID, params),
+        train_from=(data, data / POINTCLOUDS_DIR),
+    )
+
+
+def figures(ev: dict) -> dict:
+    """The JSON's figures of one evaluation: median Chamfers, EOS rate, cards ratio."""
+    med = {m: ev[m]["chamfer"]["median"] for m in ("model", "random_train", "retrieval", "floor")}
+    return {
+        "chamfer": {k: round(v, 5) for k, v in med.items()},
+        "eos_rate": ev["eos_rate"],
+        "cards_ratio": round(ev["cards_ratio"], 3),
+    }
 
 
 def main() -> None:
@@ -171,12 +213,16 @@ def main() -> None:
         reference=reference_surface(root, params),
     )
     sampled = time.perf_counter() - t1
+    real = score_real(ckpt, data, sample)
     docs = Path(args.docs)
     docs.mkdir(parents=True, exist_ok=True)
     shutil.copy(CACHE / "learn-eval" / "contact_sheet.png", docs / "learn_contact_sheet.png")
     shutil.copy(CACHE / "learn-eval" / "roots.png", docs / "learn_roots.png")
+    if real is not None:
+        shutil.copy(
+            CACHE / "learn-real-eval" / "contact_sheet.png", docs / "learn_real_contact_sheet.png"
+        )
     plot_curve(history, unigram, docs / "learn_curve.png")
-    med = {m: ev[m]["chamfer"]["median"] for m in ("model", "random_train", "retrieval", "floor")}
     print(
         f"build {built:.0f} s, train {metrics['seconds'] / 60:.1f} min "
         f"({metrics['steps']} steps), sampling + scoring {sampled:.0f} s; "
@@ -189,11 +235,10 @@ def main() -> None:
                 "val_ce": round(vce, 3),
                 "val_ce_shuffled": round(vce_shuffled, 3),
                 "unigram_ce": round(unigram, 3),
-                "chamfer": {k: round(v, 5) for k, v in med.items()},
-                "eos_rate": ev["eos_rate"],
-                "cards_ratio": round(ev["cards_ratio"], 3),
+                **figures(ev),
                 "minutes": round(metrics["seconds"] / 60, 2),
                 "tokens_per_s": round(metrics["tokens_per_s"], 1),
+                **({} if real is None else {"real": figures(real)}),
             }
         )
     )

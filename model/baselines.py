@@ -1,6 +1,7 @@
 """The two baselines a model is judged against, on the same test hairstyles.
 
-- ``random_train``: a random training hairstyle (seeded per test hairstyle);
+- ``random_train``: a random training hairstyle (seeded per test hairstyle; the
+  evaluation averages the metrics of several such draws);
 - ``retrieval``: the training hairstyle whose point cloud is nearest to the test
   hairstyle's input cloud by Chamfer distance.
 
@@ -39,6 +40,15 @@ class TrainPool:
 
     def random(self, seed: int) -> str:
         return self.ids[int(np.random.default_rng(seed).integers(len(self.ids)))]
+
+    def randoms(self, seed: int, k: int) -> list[str]:
+        """``k`` distinct training hairstyles drawn at random (all of them when there are
+        fewer), the first the one :meth:`random` draws."""
+        rng = np.random.default_rng(seed)
+        first = int(rng.integers(len(self.ids)))
+        rest = rng.permutation(len(self.ids))
+        rest = rest[rest != first][: k - 1]
+        return [self.ids[first], *(self.ids[i] for i in rest.tolist())]
 
     def nearest(self, query: np.ndarray, seed: int = 0) -> str:
         """Id of the training hairstyle of least Chamfer distance to ``query`` (n, 3)."""

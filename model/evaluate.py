@@ -6,8 +6,10 @@ For every test hairstyle (the first ``max_hairstyles`` of the split, in shard or
   rebuilt from the control points);
 - ``model``: greedy (or sampled) generation conditioned on the hairstyle's cloud, rebuilt
   as a mesh, 10,000 surface points; batches of test hairstyles are generated together;
-- ``random_train`` and ``retrieval`` (:mod:`model.baselines`): a random training
-  hairstyle, and the training hairstyle nearest to the input cloud;
+- ``random_train`` and ``retrieval`` (:mod:`model.baselines`): random training
+  hairstyles (each metric the mean over ``random_draws`` of them; the first is the one
+  drawn on the contact sheet and named in ``random_train_id``), and the training
+  hairstyle nearest to the input cloud;
 - ``floor``: the hairstyle itself through the tokenizer and back (the representation's
   own loss);
 - the metrics of :mod:`model.metrics` of each against the reference, the card-level
@@ -56,6 +58,10 @@ Reference = Callable[[rec.Hairstyle, int, int], "tuple[np.ndarray, int] | None"]
 N_EVAL_POINTS = 10_000
 CARD_POINTS = 256
 METHODS = ("model", "random_train", "retrieval", "floor")
+#: the random baseline's draws per test hairstyle. With one draw, the median over 20 test
+#: hairstyles moved from 0.0130 to 0.0086 when only the draws' seeds changed (the same
+#: hairstyles, new file hashes); the mean of 8 draws estimates what chance scores
+RANDOM_DRAWS = 8
 METRICS = ("chamfer", "emd", "hausdorff", "voxel_iou", "voxel_iou_32")
 #: test hairstyles drawn on the contact sheet
 SHEET_ROWS = 6
@@ -69,6 +75,8 @@ class EvalConfig:
     sample: SampleConfig
     #: test hairstyles generated together
     batch: int = 8
+    #: random training hairstyles scored per test hairstyle, ``random_train`` their mean
+    random_draws: int = RANDOM_DRAWS
     #: each test hairstyle's first true cards are given (teacher-forced), the model goes
     #: on from there: how much of the error is in how a hairstyle starts (0: none given)
     prefix_cards: int = 0
@@ -130,8 +138,15 @@ def evaluate(
     cfg: EvalConfig,
     reference: Reference | None = None,
     device: torch.device | str = "cpu",
+    train_from: tuple[str | Path, str | Path] | None = None,
 ) -> dict:
-    """Score the model and the baselines on ``cfg.split`` of a shards root."""
+    """Score the model and the baselines on ``cfg.split`` of a shards root.
+
+    ``train_from``: the (shards, point clouds) of another build whose train split the
+    baselines draw from, for test hairstyles the model never saw the like of (the real
+    VRoid files against a model trained on generated characters); default: this build.
+    """
+    pool_shards, pool_clouds = train_from if train_from is not None else (shard_dir, cloud_dir)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model, tcfg, _ = checkpoint.load(ckpt, device=device)
@@ -139,7 +154,7 @@ def evaluate(
     tests = list(itertools.islice(iter_hairstyles(shard_dir, split=cfg.split), cfg.max_hairstyles))
     clouds = [find_cloud(cloud_dir, h.ident.hairstyle_id) for h in tests]
     generated, seconds = _generate_all(model, tests, clouds, tcfg.model.condition.n_points, cfg)
-    pool = train_pool(cloud_dir, seed=cfg.seed)
+    pool = train_pool(pool_clouds, seed=cfg.seed)
     rows, sheet, roots, failures = [], [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
     for h, cloud, g in zip(tests, clouds, generated, strict=True):
         seed = seed_of(h.ident.hairstyle_id, cfg.seed)
@@ -149,7 +164,8 @@ def evaluate(
             gt, n_tris = cloud[:, :3], None
         else:
             gt, n_tris = orig
-        picks = {"random_train": pool.random(seed), "retrieval": pool.nearest(cloud[:, :3], seed)}
+        draws = pool.randoms(seed, cfg.random_draws)
+        picks = {"random_train": draws[0], "retrieval": pool.nearest(cloud[:, :3], seed)}
         row = {
             "hairstyle_id": h.ident.hairstyle_id,
             "source": h.ident.source,
@@ -171,7 +187,7 @@ def evaluate(
         }
         scored = {
             "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
-            **{k: find_cloud(cloud_dir, v)[:, :3] for k, v in picks.items()},
+            "retrieval": find_cloud(pool_clouds, picks["retrieval"])[:, :3],
         }
         failures["max_tokens"] += g.ended != "eos"
         pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
@@ -189,9 +205,11 @@ def evaluate(
             failures["no_cards"] += 1
         for method, pts in scored.items():
             row.update({f"{method}_{k}": v for k, v in all_metrics(pts, gt, seed=seed).items()})
+        chance = [all_metrics(find_cloud(pool_clouds, d)[:, :3], gt, seed=seed) for d in draws]
+        row.update({f"random_train_{k}": float(np.mean([m[k] for m in chance])) for k in METRICS})
         rows.append(row)
         if len(sheet) < SHEET_ROWS:
-            picked = {k: find_hairstyle(shard_dir, v) for k, v in picks.items()}
+            picked = {k: find_hairstyle(pool_shards, v) for k, v in picks.items()}
             sheet.append(_sheet_row(h, pred, picked))
             drawn = [("truth", h.points, h.card_length), ("model", pred.points, pred.card_length)]
             roots.append((_source_name(h), cloud[:, :3], drawn))
@@ -300,8 +318,17 @@ def main(argv: list[str] | None = None, *, reference_for=None) -> int:
     ap.add_argument("--max-tokens", type=int, default=defaults.max_tokens)
     ap.add_argument("--temperature", type=float, default=defaults.temperature)
     ap.add_argument("--split", default="test")
+    ap.add_argument(
+        "--train-shards",
+        help="the build whose train split the baselines draw from (default: --shards)",
+    )
+    ap.add_argument("--train-pointclouds", help="its point clouds (default: beside it)")
     args = ap.parse_args(argv)
     clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(args.shards)
+    train_from = None
+    if args.train_shards:
+        train_clouds = args.train_pointclouds or default_clouds(args.train_shards)
+        train_from = (Path(args.train_shards), Path(train_clouds))
     e = replace(
         defaults,
         max_hairstyles=args.max_hairstyles,
@@ -320,6 +347,7 @@ def main(argv: list[str] | None = None, *, reference_for=None) -> int:
         args.out,
         cfg=EvalConfig.from_params(e, split=args.split),
         reference=reference,
+        train_from=train_from,
     )
     print(json.dumps(metrics, indent=2))  # noqa: T201
     return 0

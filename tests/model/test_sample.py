@@ -245,6 +245,39 @@ def test_sample_and_evaluate_cli(built, tmp_path):
     assert (ev / "contact_sheet.png").exists() and (ev / "roots.png").exists()
 
 
+def test_evaluate_draws_the_baselines_from_another_build(built, real_vroid, params, tmp_path):
+    """Real hair scored against a generated training split (``--train-shards``): the
+    baselines are that build's training hairstyles, the reference the real file's mesh."""
+    import pyarrow.parquet as pq
+
+    from model import checkpoint
+    from pipeline.build import build
+    from pipeline.cli import main
+    from pipeline.readers import iter_hairstyles
+
+    real = tmp_path / "real"
+    build(real_vroid, real, params.replace(shards={"test_size": 4, "val_size": 0}))
+    tests = [h.ident.source for h in iter_hairstyles(real, split="test")]
+    assert tests == ["hair_Vita.vrm"]  # the one real file the recall gate lets through
+    torch.manual_seed(0)
+    ckpt = checkpoint.save(
+        tmp_path / "m.safetensors", HairTransformer(tiny().model), tiny(), step=0
+    )
+    ev = tmp_path / "ev"
+    argv = ["evaluate", "--checkpoint", str(ckpt), "--shards", str(real / "shards")]
+    argv += ["--train-shards", str(built / "shards"), "--input-dir", str(real_vroid)]
+    assert main([*argv, "--out", str(ev), "--max-tokens", "30"]) == 0
+    train_ids = {h.ident.hairstyle_id for h in iter_hairstyles(built, split="train")}
+    row = pq.read_table(ev / "per_hairstyle.parquet").to_pylist()[0]
+    assert row["source"] == "hair_Vita.vrm"
+    assert {row["random_train_id"], row["retrieval_id"]} <= train_ids
+    metrics = json.loads((ev / "metrics.json").read_text())
+    assert metrics["failures"]["no_source"] == 0  # scored against Vita's own mesh
+    floor, retrieval = (metrics[m]["chamfer"]["median"] for m in ("floor", "retrieval"))
+    assert 0 < floor < retrieval  # no generated hairstyle is Vita
+    assert (ev / "contact_sheet.png").stat().st_size > 0
+
+
 def _guided_model() -> HairTransformer:
     torch.manual_seed(0)
     cfg = dataclasses.replace(tiny().model, condition_dropout=0.1)
