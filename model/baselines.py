@@ -38,12 +38,9 @@ class TrainPool:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def random(self, seed: int) -> str:
-        return self.ids[int(np.random.default_rng(seed).integers(len(self.ids)))]
-
     def randoms(self, seed: int, k: int) -> list[str]:
         """``k`` distinct training hairstyles drawn at random (all of them when there are
-        fewer), the first the one :meth:`random` draws."""
+        fewer); the first is the single draw the evaluation made before it took several."""
         rng = np.random.default_rng(seed)
         first = int(rng.integers(len(self.ids)))
         rest = rng.permutation(len(self.ids))

@@ -47,7 +47,7 @@ from pipeline.cards import build_mesh
 from pipeline.io import write_json, write_table
 from pipeline.layout import default_clouds, model_path
 from pipeline.params import EvaluateParams, load_params
-from pipeline.readers import find_cloud, find_hairstyle, iter_hairstyles
+from pipeline.readers import find_clouds, find_hairstyle, iter_hairstyles
 from pipeline.surface import sample_points, seed_of
 
 log = logging.getLogger(__name__)
@@ -152,7 +152,8 @@ def evaluate(
     model, tcfg, _ = checkpoint.load(ckpt, device=device)
     tok = tcfg.model.tokenizer
     tests = list(itertools.islice(iter_hairstyles(shard_dir, split=cfg.split), cfg.max_hairstyles))
-    clouds = [find_cloud(cloud_dir, h.ident.hairstyle_id) for h in tests]
+    by_id = find_clouds(cloud_dir, [h.ident.hairstyle_id for h in tests])
+    clouds = [by_id[h.ident.hairstyle_id] for h in tests]
     generated, seconds = _generate_all(model, tests, clouds, tcfg.model.condition.n_points, cfg)
     pool = train_pool(pool_clouds, seed=cfg.seed)
     rows, sheet, roots, failures = [], [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
@@ -166,6 +167,7 @@ def evaluate(
             gt, n_tris = orig
         draws = pool.randoms(seed, cfg.random_draws)
         picks = {"random_train": draws[0], "retrieval": pool.nearest(cloud[:, :3], seed)}
+        baseline = find_clouds(pool_clouds, [*draws, picks["retrieval"]])  # one pass
         row = {
             "hairstyle_id": h.ident.hairstyle_id,
             "source": h.ident.source,
@@ -187,7 +189,7 @@ def evaluate(
         }
         scored = {
             "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
-            "retrieval": find_cloud(pool_clouds, picks["retrieval"])[:, :3],
+            "retrieval": baseline[picks["retrieval"]][:, :3],
         }
         failures["max_tokens"] += g.ended != "eos"
         pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
@@ -205,7 +207,7 @@ def evaluate(
             failures["no_cards"] += 1
         for method, pts in scored.items():
             row.update({f"{method}_{k}": v for k, v in all_metrics(pts, gt, seed=seed).items()})
-        chance = [all_metrics(find_cloud(pool_clouds, d)[:, :3], gt, seed=seed) for d in draws]
+        chance = [all_metrics(baseline[d][:, :3], gt, seed=seed) for d in draws]
         row.update({f"random_train_{k}": float(np.mean([m[k] for m in chance])) for k in METRICS})
         rows.append(row)
         if len(sheet) < SHEET_ROWS:

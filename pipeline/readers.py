@@ -6,6 +6,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.compute as pc
 
 import schemas
@@ -34,13 +35,26 @@ def find_hairstyle(root: str | Path, hairstyle_id: str) -> rec.Hairstyle:
     raise KeyError(f"hairstyle {hairstyle_id!r} is not in {root}")
 
 
+def find_clouds(cloud_dir: str | Path, hairstyle_ids) -> dict[str, np.ndarray]:
+    """(n, 6) points and normals of each of ``hairstyle_ids`` from a point-cloud folder,
+    every file read at most once, and no more files than it takes to find them all."""
+    wanted = set(hairstyle_ids)
+    out: dict[str, np.ndarray] = {}
+    for path in cloud_files(cloud_dir):
+        if len(out) == len(wanted):
+            break
+        table = schemas.read_table(path, schemas.POINTCLOUD_SCHEMA)
+        hit = table.filter(pc.is_in(table.column("hairstyle_id"), pa.array(sorted(wanted))))
+        points, normals = hit.column("points"), hit.column("normals")
+        for i, hid in enumerate(hit.column("hairstyle_id").to_pylist()):
+            pts = np.asarray(points[i].values).reshape(-1, 3)
+            nrm = np.asarray(normals[i].values).reshape(-1, 3)
+            out[hid] = np.concatenate([pts, nrm], axis=1)
+    if missing := wanted - out.keys():
+        raise KeyError(f"no point cloud for {sorted(missing)!r} in {cloud_dir}")
+    return out
+
+
 def find_cloud(cloud_dir: str | Path, hairstyle_id: str) -> np.ndarray:
     """(n, 6) points and normals of one hairstyle from a point-cloud folder."""
-    for path in cloud_files(cloud_dir):
-        table = schemas.read_table(path, schemas.POINTCLOUD_SCHEMA)
-        hit = table.filter(pc.equal(table.column("hairstyle_id"), hairstyle_id))
-        if hit.num_rows:
-            pts = np.asarray(hit.column("points")[0].values).reshape(-1, 3)
-            nrm = np.asarray(hit.column("normals")[0].values).reshape(-1, 3)
-            return np.concatenate([pts, nrm], axis=1)
-    raise KeyError(f"no point cloud for {hairstyle_id!r} in {cloud_dir}")
+    return find_clouds(cloud_dir, [hairstyle_id])[hairstyle_id]

@@ -17,7 +17,8 @@ def test_draws_are_distinct_training_hairstyles_and_the_first_is_the_single_draw
     for seed in range(20):
         draws = pool.randoms(seed, 3)
         assert len(set(draws)) == 3 and set(draws) <= train_ids
-        assert draws[0] == pool.random(seed)
+        # the first is the single draw of earlier evaluations, so their sheets still hold
+        assert draws[0] == pool.ids[int(np.random.default_rng(seed).integers(len(pool)))]
     assert sorted(pool.randoms(0, 10 * len(pool))) == sorted(pool.ids)  # capped at all
     # over many seeds every training hairstyle comes up
     assert {d for s in range(200) for d in pool.randoms(s, 2)} == train_ids
