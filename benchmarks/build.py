@@ -11,8 +11,11 @@ one worker, then with ``--workers``:
   warped by a different small offset so that none is a duplicate, with the recall gate
   off so that every valid card goes through the whole chain (as benchmarks.geometry).
 
-The official preprocessing's 0.85 s per hairstyle (issue 12, measured on this machine
-kind) is the anchor the rates are set against.
+The rates are steady-state ones: the cluster is started and its workers warmed (their
+imports done, as ``animehair build`` does at its cluster's start) before the clock
+starts, and that start-up is printed on its own. The official preprocessing's 0.85 s
+per hairstyle (issue 12, measured on this machine kind) is the anchor the rates are set
+against.
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ import time
 from pathlib import Path
 
 from benchmarks.common import CACHE, REAL_VROID, corpus, parser, real_copies
-from pipeline.build import build
-from pipeline.executor import dask_client
+from pipeline.build import build, warm_worker
+from pipeline.executor import shared_cluster
 from pipeline.params import Params, default_params
 
 #: seconds per hairstyle of the official CHARM preprocessing on the real files
@@ -44,30 +47,38 @@ def _sizes(out: Path) -> dict[str, int]:
 
 
 def timed_build(root: Path, params: Params, workers: int, pointclouds: bool, tag: str):
-    """(seconds, metrics, peak RSS per worker) of one build on a fresh cluster."""
+    """(seconds, metrics, peak RSS per worker, out, start-up seconds) of one build on a
+    fresh cluster, started (and its workers warmed, as ``build`` does) before the clock."""
+    from dask.distributed import Client
+
     out = CACHE / f"build-{tag}-w{workers}"
     shutil.rmtree(out, ignore_errors=True)
-    with dask_client(dataclasses.replace(params.execution, workers=workers)) as client:
-        p = dataclasses.replace(
-            params,
-            execution=dataclasses.replace(params.execution, scheduler=client.scheduler.address),
-        )
+    t_start = time.perf_counter()
+    with shared_cluster(
+        dataclasses.replace(params.execution, workers=workers), warm=warm_worker
+    ) as execution:
+        startup = time.perf_counter() - t_start
+        p = dataclasses.replace(params, execution=execution)
         t0 = time.perf_counter()
         metrics = build(root, out, p, pointclouds=pointclouds)
         wall = time.perf_counter() - t0
-        rss = client.run(_peak_rss_mib)
-    return wall, metrics, rss, out
+        with Client(execution.scheduler) as client:
+            rss = client.run(_peak_rss_mib)
+    return wall, metrics, rss, out, startup
 
 
 def bench(name: str, root: Path, params: Params, args) -> None:
     rates = {}
     for w in sorted({1, args.workers}):
-        wall, metrics, rss, out = timed_build(root, params, w, not args.no_pointclouds, name)
+        wall, metrics, rss, out, startup = timed_build(
+            root, params, w, not args.no_pointclouds, name
+        )
         n_in, n_ok = metrics["inputs"], metrics["accepted"]
         rates[w] = n_in / wall
         print(
             f"{name}, {w} worker(s): {n_in} files in {wall:.1f} s -> {rates[w]:.1f} "
-            f"hairstyles/s ({n_ok} accepted, {n_ok / wall:.1f}/s); peak RSS per worker "
+            f"hairstyles/s ({n_ok} accepted, {n_ok / wall:.1f}/s); cluster start and "
+            f"warm-up {startup:.1f} s, not in the rate; peak RSS per worker "
             + ", ".join(f"{v:.0f} MiB" for v in rss.values())
         )
     print(

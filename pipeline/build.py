@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 import stages
+from pipeline.executor import shared_cluster
 from pipeline.layout import POINTCLOUDS_DIR
 from pipeline.params import Params
 from pipeline.records import Rejected
@@ -32,6 +33,8 @@ def stage_specs() -> dict[str, StageSpec]:
     """The spec of every per-hairstyle stage module, by name."""
     specs = {}
     for info in pkgutil.iter_modules(stages.__path__):
+        if info.ispkg:  # a stage is one module; a package (the generator) is not one
+            continue
         module = importlib.import_module(f"stages.{info.name}")
         spec = getattr(module, "SPEC", None)
         if isinstance(spec, StageSpec):
@@ -71,12 +74,24 @@ def build(
         params, input=dataclasses.replace(params.input, dir=str(input_dir))
     )
     work = out / "work"
-    run_files(params, work / "parameterized", chain())
-    metrics = build_shards(work / "parameterized", out, params)
-    if pointclouds:
-        build_pointclouds(out, out / POINTCLOUDS_DIR, params)
+    with shared_cluster(params.execution, warm=warm_worker) as execution:
+        params = dataclasses.replace(params, execution=execution)
+        run_files(params, work / "parameterized", chain())
+        metrics = build_shards(work / "parameterized", out, params)
+        if pointclouds:
+            build_pointclouds(out, out / POINTCLOUDS_DIR, params)
     shutil.rmtree(work)
     return metrics
+
+
+def warm_worker() -> None:
+    """The imports of a worker's first task, done before it: every stage module (numpy,
+    scipy, pyarrow), and pandas, which pyarrow imports on its first array built from
+    Python objects. About 0.8 s per worker process here, once."""
+    import pyarrow as pa
+
+    chain()
+    pa.array([0])
 
 
 def reference_mesh(path: str | Path, source: str, params: Params):

@@ -13,6 +13,7 @@ nothing is isolated: a file that crashes the process crashes the run.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from collections.abc import Callable, Sequence
@@ -100,6 +101,25 @@ def dask_client(execution: ExecutionParams):
         Client(cluster) as client,
     ):
         yield client
+
+
+@contextmanager
+def shared_cluster(execution: ExecutionParams, *, warm: Callable[[], None] | None = None):
+    """``execution`` with a scheduler named, so that every :func:`map_tasks` under it runs
+    on one Dask cluster (a new LocalCluster when none is named), not on a cluster of its
+    own with cold workers; ``execution`` as it is when the work runs in this process.
+
+    ``warm`` runs once on every worker before the first task: the imports that each
+    worker's first task would otherwise pay (``client.run``; a worker that joins later
+    pays them on its first task, as before).
+    """
+    if execution.workers < 0 and not resolve_scheduler(execution):
+        yield execution
+        return
+    with dask_client(execution) as client:
+        if warm is not None:
+            client.run(warm)
+        yield dataclasses.replace(execution, scheduler=client.scheduler.address)
 
 
 def _is_worker_death(exc: BaseException) -> bool:

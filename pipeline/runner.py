@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
@@ -249,6 +248,8 @@ def _drop_sources(part: Path, sources: set[str], schema: pa.Schema) -> None:
     """Rewrite a part without the rows of ``sources``: the later files of a key whose
     chain went on because they claimed it first (both tasks running at once). Read as
     ``schema``, it is written as its task would have written it without them."""
+    import pyarrow.compute as pc  # 40 ms of every worker's start-up, for a rare rewrite
+
     table = schemas.read_table(part, schema)
     keep = pc.invert(pc.is_in(table.column("source"), pa.array(sorted(sources), pa.string())))
     write_table(table.filter(keep).combine_chunks(), part)

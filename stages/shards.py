@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
@@ -147,6 +146,8 @@ class ShardWriter:
 
 def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> dict:
     """Dedup, split and write the shards, the final report and the metrics."""
+    import pyarrow.compute as pc  # here only: the workers import this module, never use it
+
     p = params.shards
     param_dir, out_dir = Path(param_dir), Path(out_dir)
     parts = stage_parts(param_dir)
