@@ -319,17 +319,49 @@ def world_matrices(doc: Document, *, max_nodes: int = MAX_NODES) -> dict[int, np
     else:
         children = {c for n in nodes if isinstance(n, dict) for c in n.get("children", [])}
         roots = [i for i in range(len(nodes)) if i not in children]
-    out: dict[int, np.ndarray] = {}
-    stack = [(r, np.eye(4)) for r in roots]
+    out: dict[int, np.ndarray | None] = {}
+    # A node with only a translation under a parent whose world is one too (nearly every
+    # node of a VRoid file) gets its world as three additions: what the 4x4 product
+    # gives it, without the product's ~7 us per node. Stack entries: (node, the parent's
+    # world matrix, or None with the parent's world translation).
+    shifts: dict[int, tuple[float, float, float]] = {}
+    stack: list = [(r, None, (0.0, 0.0, 0.0)) for r in roots]
     while stack:
-        idx, parent = stack.pop()
+        idx, parent, shift = stack.pop()
         if idx in out:
             raise _unreadable(f"{doc.path.name}: node {idx} appears twice in the scene graph")
         node = _get(nodes, idx, "node", doc)
-        world = parent @ node_matrix(node)
-        out[idx] = world
-        stack.extend((c, world) for c in node.get("children", []))
+        t = _translation_only(node) if parent is None else None
+        if t is not None:
+            shift = (shift[0] + t[0], shift[1] + t[1], shift[2] + t[2])
+            shifts[idx] = shift
+            out[idx] = None  # its place in the visiting order; filled below
+            below = (None, shift)
+        else:
+            if parent is None:
+                parent = np.eye(4)
+                parent[:3, 3] = shift
+            world = parent @ node_matrix(node)
+            out[idx] = world
+            below = (world, None)
+        stack.extend((c, *below) for c in node.get("children", []))
+    if shifts:
+        batch = np.tile(np.eye(4), (len(shifts), 1, 1))
+        batch[:, :3, 3] = list(shifts.values())
+        out.update(zip(shifts, batch, strict=True))
     return out
+
+
+def _translation_only(node: dict) -> tuple[float, float, float] | None:
+    """A node's translation when it has nothing else (no matrix, rotation or scale)."""
+    if "matrix" in node or "rotation" in node or "scale" in node:
+        return None
+    t = node.get("translation", (0.0, 0.0, 0.0))
+    if not isinstance(t, list | tuple) or len(t) != 3:
+        return None  # node_matrix says what is wrong with it
+    if not all(type(x) in (int, float) for x in t):
+        return None
+    return (float(t[0]), float(t[1]), float(t[2]))
 
 
 def humanoid_nodes(doc: Document) -> dict[str, int]:

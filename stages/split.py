@@ -56,7 +56,10 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     graph = sp.csr_matrix(
         (np.ones(3 * m), out_faces, np.arange(0, 3 * m + 1, 3, dtype=np.int32)), shape=(m, m)
     )
-    _, labels = connected_components(graph, directed=False)
+    # every out-edge lies on a directed cycle (a run's half-edges are joined in a ring),
+    # so the strong components are the components, without the transpose that an
+    # undirected walk builds first
+    _, labels = connected_components(graph, directed=True, connection="strong")
     comp = rank_by_first(labels)
     n_comp = int(comp.max()) + 1
     # watertight: every edge used by exactly two faces (all of them in the same component)

@@ -54,58 +54,61 @@ def ring_measures(ring_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     -------
     centre, axis_a, axis_b : (r, 3) float64 each
     """
-    r, k, _ = ring_pos.shape
-    corner = [ring_pos[:, i] for i in range(k)]  # (r, 3) each
-    # the mean, added in numpy's order for a reduction over a short axis
+    cols = np.ascontiguousarray(np.transpose(ring_pos, (2, 1, 0)))  # (3, k, r)
+    return tuple(np.stack(m, axis=1) for m in ring_measures_columns(cols))
+
+
+def ring_measures_columns(cols: np.ndarray) -> tuple[tuple, tuple, tuple]:
+    """:func:`ring_measures` on coordinate columns, ``cols[d, i]`` coordinate d of the
+    i-th vertex of every ring, (3, k, r): each measure as its (x, y, z) columns. The
+    same sums in the same order as on (r, k, 3) rows, several times faster."""
+    _, k, r = cols.shape
+    corner = [(cols[0, i], cols[1, i], cols[2, i]) for i in range(k)]
+
+    def sub(p, q):
+        return (p[0] - q[0], p[1] - q[1], p[2] - q[2])
+
+    def length(v):
+        return np.sqrt((v[0] * v[0] + v[1] * v[1]) + v[2] * v[2])
+
     total = corner[0]
     for c in corner[1:]:
-        total = total + c
-    centre = total / k
+        total = (total[0] + c[0], total[1] + c[1], total[2] + c[2])
+    centre = (total[0] / k, total[1] / k, total[2] / k)
     if r == 0:
-        z = np.zeros((0, 3))
-        return centre, z, z
+        z = np.zeros(0)
+        return centre, (z, z, z), (z, z, z)
     if k == 4:
         # the three ways to pair four vertices (a0 b0 | a1 b1); the diagonals are the
         # pairing with the largest summed length, the first such on ties
         pairings = ((0, 1, 2, 3), (0, 2, 1, 3), (0, 3, 1, 2))
-        vec0 = [corner[b0] - corner[a0] for a0, b0, _, _ in pairings]
-        vec1 = [corner[b1] - corner[a1] for _, _, a1, b1 in pairings]
-        t0, t1, t2 = (
-            np.sqrt((u * u).sum(-1)) + np.sqrt((v * v).sum(-1))
-            for u, v in zip(vec0, vec1, strict=True)
-        )
-        first = ((t0 >= t1) & (t0 >= t2))[:, None]
-        second = (t1 >= t2)[:, None]
+        vec0 = [sub(corner[b0], corner[a0]) for a0, b0, _, _ in pairings]
+        vec1 = [sub(corner[b1], corner[a1]) for _, _, a1, b1 in pairings]
+        t0, t1, t2 = (length(u) + length(v) for u, v in zip(vec0, vec1, strict=True))
+        first = (t0 >= t1) & (t0 >= t2)
+        second = t1 >= t2
 
-        def pick(vs: list[np.ndarray]) -> np.ndarray:
-            return np.where(first, vs[0], np.where(second, vs[1], vs[2]))
+        def pick(vs: list) -> tuple:
+            return tuple(
+                np.where(first, vs[0][d], np.where(second, vs[1][d], vs[2][d])) for d in range(3)
+            )
 
         return centre, pick(vec0), pick(vec1)
     if k == 3:
-        edge = np.stack(  # edge i is opposite vertex i
-            [
-                ring_pos[:, 2] - ring_pos[:, 1],
-                ring_pos[:, 0] - ring_pos[:, 2],
-                ring_pos[:, 1] - ring_pos[:, 0],
-            ],
-            axis=1,
-        )
-        length = np.linalg.norm(edge, axis=-1)  # (r, 3)
-        # apex i: its two edges are the ones not opposite it
-        legs = np.stack(
-            [
-                np.abs(length[:, 1] - length[:, 2]),
-                np.abs(length[:, 0] - length[:, 2]),
-                np.abs(length[:, 0] - length[:, 1]),
-            ],
-            axis=1,
-        )
-        apex = np.argmin(legs, axis=1)
-        rows = np.arange(r)
-        base = edge[rows, apex]
-        b0 = ring_pos[rows, (apex + 1) % 3]
-        b1 = ring_pos[rows, (apex + 2) % 3]
-        height = ring_pos[rows, apex] - (b0 + b1) / 2.0
+        edge = [sub(corner[2], corner[1]), sub(corner[0], corner[2]), sub(corner[1], corner[0])]
+        l0, l1, l2 = (length(e) for e in edge)  # edge i is opposite vertex i
+        # apex i: its two edges are the ones not opposite it; the first on ties
+        d0, d1, d2 = np.abs(l1 - l2), np.abs(l0 - l2), np.abs(l0 - l1)
+        apex = np.where((d0 <= d1) & (d0 <= d2), 0, np.where(d1 <= d2, 1, 2))
+
+        def choose(vs: list, i: np.ndarray) -> tuple:
+            return tuple(np.choose(i, [v[d] for v in vs]) for d in range(3))
+
+        base = choose(edge, apex)
+        b0 = choose(corner, (apex + 1) % 3)
+        b1 = choose(corner, (apex + 2) % 3)
+        top = choose(corner, apex)
+        height = tuple(top[d] - (b0[d] + b1[d]) / 2.0 for d in range(3))
         return centre, base, height
     raise ValueError(f"rings of {k} vertices have no unit measure")
 
@@ -289,8 +292,8 @@ def ring_layers(src: np.ndarray, dst: np.ndarray, n: int, sources: np.ndarray) -
     one breadth-first walk from all sources at once.
 
     The walk starts at an added vertex n joined to every source, straight into CSR
-    (rows by one sort of ``src << 32 | dst``; a COO conversion would also sort each row
-    and sum duplicates, which a walk does not need). scipy's walk gives the visiting
+    (rows by one sort of the keys ``src * (n + 1) + dst``; a COO conversion would also
+    sort each row and sum duplicates, which a walk does not need). scipy's walk gives the visiting
     order and each vertex's predecessor; the hop counts then follow by pointer jumping,
     log2 of the deepest hop count rounds of two gathers, instead of a Dijkstra walk with
     its heap.
@@ -311,7 +314,10 @@ def ring_layers(src: np.ndarray, dst: np.ndarray, n: int, sources: np.ndarray) -
     dst = np.concatenate([dst, sources])
     indptr = np.zeros(n + 2, dtype=np.int64)
     np.cumsum(np.bincount(src, minlength=n + 1), out=indptr[1:])
-    if n < 2**31:
+    if (n + 1) ** 2 <= np.iinfo(np.int32).max:  # the (src, dst) keys fit int32: half
+        # the bytes to sort (n < 46K: every hairstyle of both corpora)
+        indices = np.sort((src * (n + 1) + dst).astype(np.int32)) % np.int32(n + 1)
+    elif n < 2**31:
         indices = np.sort((src << 32) | dst) & 0xFFFFFFFF
     else:
         indices = dst[np.argsort(src, kind="stable")]
@@ -360,13 +366,16 @@ def _measure(vertices, vcomp, layer, valid, k, is_apex, cause, offs, n_layers) -
     apex_v = np.flatnonzero(vsel & is_apex)
     pts[slot[apex_v]] = vertices[apex_v]
     ring_v = np.flatnonzero(vsel & ~is_apex)
+    vcols = np.ascontiguousarray(vertices.T)  # (3, n)
     for kk in (3, 4):
         sel = ring_v[k[vcomp[ring_v]] == kk]
         order, _ = sort_by_key(slot[sel])  # by slot, then vertex id
-        rings = sel[order].reshape(-1, kk)  # (r, k) vertex ids, one ring per row
-        centre, a, b = ring_measures(vertices[rings])
-        rs = slot[rings[:, 0]]
-        pts[rs], ax_a[rs], ax_b[rs] = centre, a, b
+        rings = sel[order].reshape(-1, kk).T  # (k, r) vertex ids, one ring per column
+        measures = ring_measures_columns(vcols[:, rings])
+        rs = slot[rings[0]]
+        for table, cols in zip((pts, ax_a, ax_b), measures, strict=True):
+            for d in range(3):
+                table[rs, d] = cols[d]
     valid_ids = np.flatnonzero(valid)
     used = np.flatnonzero(np.repeat(valid, n_layers))
     return {

@@ -6,6 +6,7 @@ import base64
 import dataclasses
 import json
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.glb import GlbWriter
-from pipeline.gltf import humanoid_nodes, load_document, world_matrices
+from pipeline.gltf import Document, humanoid_nodes, load_document, node_matrix, world_matrices
 from pipeline.io import read_report
 from pipeline.layout import stage_parts
 from pipeline.params import default_params
@@ -272,3 +273,37 @@ def test_real_files_are_turned_by_their_bones(real_vroid):
         # in the canonical frame (turned) the left eye is at +x and in front
         eye_canon = (np.diag([-1.0, 1.0, -1.0]) @ eye_l - centre) * scale
         assert eye_canon[0] > 0 and eye_canon[2] > mesh.vertices[:, 2].min()
+
+
+def _worlds_by_products(doc) -> dict[int, np.ndarray]:
+    """The oracle: every world matrix as the product of its chain of local matrices, in
+    the walk's visiting order (a stack, last child first)."""
+    nodes, out = doc.json["nodes"], {}
+    stack = [(r, np.eye(4)) for r in doc.json["scenes"][doc.json.get("scene", 0)]["nodes"]]
+    while stack:
+        i, parent = stack.pop()
+        out[i] = parent @ node_matrix(nodes[i])
+        stack.extend((c, out[i]) for c in nodes[i].get("children", []))
+    return out
+
+
+def test_world_matrices_equal_the_products_of_local_matrices(real_vroid):
+    """Translation-only chains are summed, not multiplied: the same bits, the same order."""
+    q = [0.0, np.sin(0.3), 0.0, np.cos(0.3)]
+    nodes = [
+        {"translation": [0.5, 1.25, -0.0], "children": [1, 2, 4]},
+        {"translation": [1, 2, 3]},  # integers
+        {"rotation": q, "scale": [2.0, 2.0, 2.0], "children": [3]},
+        {"translation": [0.1, 0.2, 0.3]},  # translation-only under a turned parent
+        {"matrix": [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 7, 8, 9, 1], "children": [5]},
+        {"translation": [1e-3, -2e-3, 3e-3], "children": [6]},
+        {},  # no transform at all
+    ]
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": nodes}
+    docs = [Document(json=gltf, buffers=[], path=Path("synthetic.gltf"))]
+    docs += [load_document(real_vroid / name) for name in REAL_FILES]
+    for doc in docs:
+        got, want = world_matrices(doc), _worlds_by_products(doc)
+        assert list(got) == list(want)
+        for i in want:
+            assert got[i].tobytes() == want[i].tobytes(), (doc.path.name, i)
