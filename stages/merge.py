@@ -181,7 +181,7 @@ def near_pairs(points: np.ndarray, tolerance: float, *, max_cell_vertices: int) 
 
 def cluster_vertices(
     vertices: np.ndarray, tolerance: float, *, max_cell_vertices: int = 64
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """Label of each vertex's cluster, labels ordered by each cluster's first vertex.
 
     Parameters
@@ -195,25 +195,30 @@ def cluster_vertices(
     Returns
     -------
     labels : (n,) int64
+    first : (k,) int64, index of each cluster's first vertex (increasing)
     """
     n = len(vertices)
     if n == 0:
-        return np.zeros(0, dtype=np.int64)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     first, group = exact_groups(vertices)
     distinct = vertices[first]
     pairs = near_pairs(distinct, tolerance, max_cell_vertices=max_cell_vertices)
     if len(pairs) == 0:
-        return group  # already numbered by first occurrence
+        return group, first  # already numbered by first occurrence
     # clusters among the few points that have a near pair (a graph on all points would
     # cost as much again as the rest of the weld); every other point is its own cluster
-    labels = np.arange(len(distinct))
+    head = np.arange(len(distinct))
     involved, pair_ids = np.unique(pairs, return_inverse=True)
     k = len(involved)
     pair_ids = pair_ids.reshape(-1, 2)
     graph = sp.coo_matrix((np.ones(len(pairs)), (pair_ids[:, 0], pair_ids[:, 1])), shape=(k, k))
     _, sub = connected_components(graph, directed=False)
-    labels[involved] = involved[first_indices(sub)][sub]  # a cluster's least point names it
-    return rank_by_first(labels[group])  # the output order follows the input order
+    head[involved] = involved[first_indices(sub)][sub]  # a cluster's least point names it
+    # the points are numbered by first occurrence, so a cluster first occurs where its
+    # least point does: the clusters in the order of their names
+    is_head = head == np.arange(len(distinct))
+    rank = np.cumsum(is_head) - 1
+    return rank[head][group], first[is_head]
 
 
 def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> np.ndarray:
@@ -276,15 +281,8 @@ def merge_vertices(
     DensePile
         See :func:`near_pairs`.
     """
-    labels = cluster_vertices(vertices, tolerance, max_cell_vertices=max_cell_vertices)
-    n_clusters = int(labels.max()) + 1 if len(labels) else 0
-    # labels are numbered by first occurrence: a cluster's first vertex is where the
-    # running maximum of the labels rises
-    if len(labels):
-        top = np.maximum.accumulate(labels)
-        first = np.flatnonzero(np.r_[True, top[1:] > top[:-1]])
-    else:
-        first = np.zeros(0, dtype=np.int64)
+    labels, first = cluster_vertices(vertices, tolerance, max_cell_vertices=max_cell_vertices)
+    n_clusters = len(first)
     merged = vertices[first]
     f = clean_faces(merged, labels[faces], min_area=min_area)
     used = np.zeros(n_clusters, dtype=bool)
