@@ -186,3 +186,48 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         (a[..., 0], a[..., 1], a[..., 2]), (b[..., 0], b[..., 1], b[..., 2])
     )
     return out
+
+
+#: rounds of :func:`least_in_component` before it hands the graph to scipy
+MAX_HOOK_ROUNDS = 16
+
+
+def least_in_component(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """The least node of every node's connected component, for the undirected edges
+    ``a[i] - b[i]`` over nodes ``0 .. n-1``.
+
+    The few-edge graphs of the stages (the near pairs of a weld, the end regions of the
+    cards: components of a few nodes) cost scipy's ``connected_components`` far more in
+    building and checking a sparse matrix than in the walk. Here every root (a node that
+    is its own label) of an edge's two ends is hooked onto the lesser, then labels jump
+    to their roots, until every edge joins equal labels: labels only fall and stay
+    within a component, so each component ends at its least node. A graph that has not
+    settled after ``MAX_HOOK_ROUNDS`` rounds (long chains) goes to scipy: bounded work.
+
+    Worked values: edges 3-1, 1-4, 0-2 over 5 nodes -> [0, 1, 0, 1, 1].
+
+    Returns
+    -------
+    least : (n,) int64
+    """
+    a = np.asarray(a, dtype=np.int64).ravel()
+    b = np.asarray(b, dtype=np.int64).ravel()
+    lab = np.arange(n, dtype=np.int64)
+    for _ in range(MAX_HOOK_ROUNDS):
+        la, lb = lab[a], lab[b]
+        apart = la != lb
+        if not apart.any():
+            return lab
+        lo, hi = np.minimum(la[apart], lb[apart]), np.maximum(la[apart], lb[apart])
+        np.minimum.at(lab, hi, lo)  # hi is a root: labels point at roots after a jump
+        while True:
+            up = lab[lab]
+            if np.array_equal(up, lab):
+                break
+            lab = up
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    graph = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
+    labels = connected_components(graph, directed=False)[1]
+    return first_indices(labels)[labels]

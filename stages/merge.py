@@ -18,14 +18,12 @@ Bounded work whatever the file holds:
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 import schemas
 from pipeline import records as rec
 from pipeline.arrays import (
     cross_columns,
-    first_indices,
+    least_in_component,
     rank_by_first,
     run_ids,
     run_starts,
@@ -209,11 +207,9 @@ def cluster_vertices(
     # cost as much again as the rest of the weld); every other point is its own cluster
     head = np.arange(len(distinct))
     involved, pair_ids = np.unique(pairs, return_inverse=True)
-    k = len(involved)
     pair_ids = pair_ids.reshape(-1, 2)
-    graph = sp.coo_matrix((np.ones(len(pairs)), (pair_ids[:, 0], pair_ids[:, 1])), shape=(k, k))
-    _, sub = connected_components(graph, directed=False)
-    head[involved] = involved[first_indices(sub)][sub]  # a cluster's least point names it
+    # a cluster's least point names it
+    head[involved] = involved[least_in_component(pair_ids[:, 0], pair_ids[:, 1], len(involved))]
     # the points are numbered by first occurrence, so a cluster first occurs where its
     # least point does: the clusters in the order of their names
     is_head = head == np.arange(len(distinct))

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.sparse.csgraph import breadth_first_order
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import first_indices, sort_by_key
+from pipeline.arrays import first_indices, least_in_component, sort_by_key
 from pipeline.params import UnitsParams
 from pipeline.records import Cards, Components, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -164,12 +164,10 @@ def analyze_cards(
     end_id = np.full(n, -1, dtype=np.int64)
     end_id[ends] = np.arange(len(ends))
     end_edges = np.flatnonzero(is_end[src] & is_end[dst])
-    end_graph = sp.coo_matrix(
-        (np.ones(len(end_edges)), (end_id[src[end_edges]], end_id[dst[end_edges]])),
-        shape=(len(ends), len(ends)),
-    )
-    # regions numbered by their first vertex (scipy labels in order of the least node)
-    end_region = connected_components(end_graph, directed=False)[1].astype(np.int64)
+    least = least_in_component(end_id[src[end_edges]], end_id[dst[end_edges]], len(ends))
+    # regions numbered by their first vertex, the one that names them
+    is_first = least == np.arange(len(ends))
+    end_region = (np.cumsum(is_first) - 1)[least]
     reg_first = first_indices(end_region)  # index into ends of each region's first vertex
     reg_size = np.bincount(end_region)
     reg_comp = vcomp[ends[reg_first]]  # component of each region

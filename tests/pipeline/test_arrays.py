@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline import arrays
 from pipeline.arrays import (
     cross3,
     factorize,
     first_indices,
+    least_in_component,
     normalize,
     rank_by_first,
     sort_by_key,
@@ -81,3 +83,32 @@ def test_cross3_and_normalize_give_numpys_values():
         assert np.array_equal(np.signbit(got), np.signbit(ref))
     n = np.linalg.norm(a, axis=-1, keepdims=True)
     assert np.array_equal(normalize(a), np.where(n > 1e-12, a / np.maximum(n, 1e-12), 0.0))
+
+
+@pytest.mark.parametrize("rounds", [arrays.MAX_HOOK_ROUNDS, 1])
+@pytest.mark.parametrize("shape", ["pairs", "rings", "random", "chain"])
+def test_least_in_component_matches_scipy(shape, rounds, monkeypatch):
+    """Each node labelled by its component's least node, as scipy's components give it;
+    with one round allowed, most graphs take scipy's path and give the same."""
+    monkeypatch.setattr(arrays, "MAX_HOOK_ROUNDS", rounds)
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(len(shape))
+    for _ in range(30):
+        n = int(rng.integers(1, 300))
+        if shape == "pairs":  # a weld's near pairs: a few small clusters
+            a, b = rng.integers(0, n, (2, n // 4))
+        elif shape == "rings":  # end regions: cycles of 3-5 nodes, shuffled names
+            names = rng.permutation(n)
+            idx = np.arange(n - n % 4).reshape(-1, 4)
+            a, b = names[idx].ravel(), names[np.roll(idx, 1, axis=1)].ravel()
+        elif shape == "random":
+            a, b = rng.integers(0, n, (2, int(rng.integers(0, 2 * n))))
+        else:  # a path through every node, in a random order of names
+            names = rng.permutation(n)
+            a, b = names[:-1], names[1:]
+        labels = connected_components(
+            sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False
+        )[1]
+        assert np.array_equal(least_in_component(a, b, n), first_indices(labels)[labels])
