@@ -40,9 +40,14 @@ def tangents(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     card = card_index(lengths)
     start = card_offsets(lengths)[card]
     end = start + np.asarray(lengths, dtype=np.int64)[card] - 1
-    idx = np.arange(len(points))[:, None] + np.arange(-2, 3)[None, :]  # (p, 5)
-    idx = np.clip(idx, start[:, None], end[:, None])
-    tau = np.einsum("k,pkd->pd", TANGENT_STENCIL, points[idx])
+    at = np.arange(len(points))
+    window = [np.clip(at + o, start, end) for o in range(-2, 3)]  # the 5 stencil points
+    tau = np.empty((len(points), 3))
+    for d, col in enumerate(np.ascontiguousarray(points.T)):  # on columns, in stencil order
+        acc = TANGENT_STENCIL[0] * col[window[0]]
+        for w, idx in zip(TANGENT_STENCIL[1:], window[1:], strict=True):
+            acc = acc + w * col[idx]
+        tau[:, d] = acc
     return normalize(tau)
 
 
