@@ -130,7 +130,6 @@ def solve_normals(
     d_next = np.zeros((p, 3))
     d_next[:-1] = points[:-1] - points[1:]
     d_next[last] = 0.0
-    dmat = np.einsum("pi,pj->pij", d_prev, d_prev) + np.einsum("pi,pj->pij", d_next, d_next)
 
     n1 = _first_normals(points, lengths)
     normals = np.zeros((p, 3))
@@ -146,12 +145,20 @@ def solve_normals(
         # Upper band storage for a banded Cholesky solve, ab[5 + i - j, j] = A[i, j]:
         #   row 5: block diagonals; rows 4, 3: the blocks' upper off-diagonals;
         #   row 2: -lambda between the same coordinate of consecutive points of one card.
-        d = dmat[idx]  # (q, 3, 3)
+        # the entries of D_i = d_prev d_prev^T + d_next d_next^T that the band holds, on
+        # coordinate columns of the unknowns only
+        (px, py, pz), (nx, ny, nz) = d_prev[idx].T, d_next[idx].T
+
+        def entry(a_prev, b_prev, a_next, b_next):
+            return a_prev * b_prev + a_next * b_next
+
         ab = np.zeros((6, 3 * q))
-        ab[5] = (np.diagonal(d, axis1=1, axis2=2) + 2.0 * lam).ravel()
-        ab[4, 1::3] = d[:, 0, 1]
-        ab[4, 2::3] = d[:, 1, 2]
-        ab[3, 2::3] = d[:, 0, 2]
+        ab[5, 0::3] = entry(px, px, nx, nx) + 2.0 * lam
+        ab[5, 1::3] = entry(py, py, ny, ny) + 2.0 * lam
+        ab[5, 2::3] = entry(pz, pz, nz, nz) + 2.0 * lam
+        ab[4, 1::3] = entry(px, py, nx, ny)
+        ab[4, 2::3] = entry(py, pz, ny, nz)
+        ab[3, 2::3] = entry(px, pz, nx, nz)
         linked = np.diff(idx) == 1  # consecutive unknowns that are neighbours on a card
         ab[2, 3:] = np.repeat(np.where(linked, -lam, 0.0), 3)
         # right-hand side: the fixed first normal couples into the second point
