@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import threading
 from collections.abc import Callable, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -29,6 +30,10 @@ from pipeline import allocator
 from pipeline.params import ExecutionParams
 
 log = logging.getLogger(__name__)
+
+# the bars are drawn by this process alone: a thread lock, not tqdm's default pair of a
+# thread and a multiprocessing lock, whose import is ~7 ms of every launch
+tqdm.set_lock(threading.RLock())
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 #: Workers of our own LocalCluster: Dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB hands
