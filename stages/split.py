@@ -71,8 +71,11 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
 
 def split_components(mesh: HairMesh, p: SplitParams | None = None) -> Components:
     comp, watertight = face_components(mesh.faces, len(mesh.vertices))
-    order = stable_order(comp)
-    faces, comp = mesh.faces[order], comp[order]
+    if len(comp) and (comp[1:] >= comp[:-1]).all():  # a file's faces grouped by card already
+        faces = mesh.faces
+    else:
+        order = stable_order(comp)
+        faces, comp = mesh.faces[order], comp[order]
     n = len(mesh.vertices)
     # one vertex copy per (component, vertex), ordered by component, then vertex: each
     # used vertex with the component that last wrote it, plus the few (component,

@@ -307,3 +307,33 @@ def test_world_matrices_equal_the_products_of_local_matrices(real_vroid):
         assert list(got) == list(want)
         for i in want:
             assert got[i].tobytes() == want[i].tobytes(), (doc.path.name, i)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        '"x": [0.1, 1e-7, 5e-324, 1.7976931348623157e308, 123456789.123456789, -0.0]',
+        '"x": NaN, "y": Infinity, "z": 1e400',  # json's extensions: orjson refuses them
+        '"x": 123456789012345678901234567890',  # past 64 bits: an int, not a float
+        '"x": 0.12345678901234567890123',
+        '"x": "\\ud800", "x2": "\\u00e9"',  # a lone surrogate
+        '"x": 1, "x": 2',  # the last of a repeated key
+    ],
+)
+def test_gltf_json_reads_as_the_json_module_does(tmp_path, extra):
+    text = '{"asset": {"version": "2.0"}, ' + extra + "}"
+    path = tmp_path / "doc.gltf"
+    path.write_bytes(text.encode("utf-8") + b"  \x00")
+    got, want = load_document(path).json, json.loads(text)
+    assert repr(got) == repr(want)  # repr: NaN is not equal to itself
+
+
+def test_gltf_json_that_does_not_parse_is_unreadable(tmp_path):
+    from pipeline.gltf import GltfError
+
+    for i, raw in enumerate([b'{"asset": {}, "x": "\xff"}', b"[" * 5000 + b"]" * 5000, b"{"]):
+        path = tmp_path / f"bad{i}.gltf"
+        path.write_bytes(raw)
+        with pytest.raises(GltfError) as err:
+            load_document(path)
+        assert err.value.reason == "unreadable"
