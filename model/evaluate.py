@@ -156,18 +156,25 @@ def evaluate(
     clouds = [by_id[h.ident.hairstyle_id] for h in tests]
     generated, seconds = _generate_all(model, tests, clouds, tcfg.model.condition.n_points, cfg)
     pool = train_pool(pool_clouds, seed=cfg.seed)
+    seeds = [seed_of(h.ident.hairstyle_id, cfg.seed) for h in tests]
+    draws_of = [pool.randoms(seed, cfg.random_draws) for seed in seeds]
+    picks_of = [
+        {"random_train": draws[0], "retrieval": pool.nearest(cloud[:, :3], seed)}
+        for draws, cloud, seed in zip(draws_of, clouds, seeds, strict=True)
+    ]
+    # every baseline cloud of every test hairstyle in one pass over the cloud files
+    wanted = {i for draws in draws_of for i in draws} | {p["retrieval"] for p in picks_of}
+    baseline = {k: v[:, :3].copy() for k, v in find_clouds(pool_clouds, wanted).items()}
     rows, sheet, roots, failures = [], [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
-    for h, cloud, g in zip(tests, clouds, generated, strict=True):
-        seed = seed_of(h.ident.hairstyle_id, cfg.seed)
+    for h, cloud, g, seed, draws, picks in zip(
+        tests, clouds, generated, seeds, draws_of, picks_of, strict=True
+    ):
         orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
         if orig is None:
             failures["no_source"] += 1
             gt, n_tris = cloud[:, :3], None
         else:
             gt, n_tris = orig
-        draws = pool.randoms(seed, cfg.random_draws)
-        picks = {"random_train": draws[0], "retrieval": pool.nearest(cloud[:, :3], seed)}
-        baseline = find_clouds(pool_clouds, [*draws, picks["retrieval"]])  # one pass
         row = {
             "hairstyle_id": h.ident.hairstyle_id,
             "source": h.ident.source,
@@ -189,7 +196,7 @@ def evaluate(
         }
         scored = {
             "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
-            "retrieval": baseline[picks["retrieval"]][:, :3],
+            "retrieval": baseline[picks["retrieval"]],
         }
         failures["max_tokens"] += g.ended != "eos"
         pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
@@ -207,7 +214,7 @@ def evaluate(
             failures["no_cards"] += 1
         for method, pts in scored.items():
             row.update({f"{method}_{k}": v for k, v in all_metrics(pts, gt, seed=seed).items()})
-        chance = [all_metrics(baseline[d][:, :3], gt, seed=seed) for d in draws]
+        chance = [all_metrics(baseline[d], gt, seed=seed) for d in draws]
         row.update({f"random_train_{k}": float(np.mean([m[k] for m in chance])) for k in METRICS})
         rows.append(row)
         if len(sheet) < SHEET_ROWS:

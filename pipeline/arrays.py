@@ -231,3 +231,18 @@ def least_in_component(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
     graph = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
     labels = connected_components(graph, directed=False)[1]
     return first_indices(labels)[labels]
+
+
+def number_by_least(least: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Dense labels of a labelling by each group's least member (:func:`least_in_component`),
+    numbered in the order of those least members, as scipy numbers components.
+
+    Worked values: [0, 1, 1, 3, 1] -> labels [0, 1, 1, 2, 1], least members [T, T, F, T, F].
+
+    Returns
+    -------
+    labels : (n,) int64
+    is_least : (n,) bool, the members that name their group
+    """
+    is_least = least == np.arange(len(least))
+    return (np.cumsum(is_least) - 1)[least], is_least

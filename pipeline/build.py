@@ -87,7 +87,7 @@ def build(
 def warm_worker() -> None:
     """The imports of a worker's first task, done before it: every stage module (numpy,
     scipy, pyarrow), and pandas, which pyarrow imports on its first array built from
-    Python objects. About 0.8 s per worker process here, once."""
+    Python objects. About 0.5 s per worker process here, once."""
     import pyarrow as pa
 
     chain()

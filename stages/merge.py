@@ -24,6 +24,7 @@ from pipeline import records as rec
 from pipeline.arrays import (
     cross_columns,
     least_in_component,
+    number_by_least,
     rank_by_first,
     run_ids,
     run_starts,
@@ -212,9 +213,8 @@ def cluster_vertices(
     head[involved] = involved[least_in_component(pair_ids[:, 0], pair_ids[:, 1], len(involved))]
     # the points are numbered by first occurrence, so a cluster first occurs where its
     # least point does: the clusters in the order of their names
-    is_head = head == np.arange(len(distinct))
-    rank = np.cumsum(is_head) - 1
-    return rank[head][group], first[is_head]
+    cluster, is_head = number_by_least(head)
+    return cluster[group], first[is_head]
 
 
 def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> np.ndarray:

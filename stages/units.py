@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import breadth_first_order
 
 import schemas
 from pipeline import records as rec
-from pipeline.arrays import first_indices, least_in_component, sort_by_key
+from pipeline.arrays import first_indices, least_in_component, number_by_least, sort_by_key
 from pipeline.params import UnitsParams
 from pipeline.records import Cards, Components, with_stats
 from pipeline.runner import StageSpec, run_stage
@@ -165,9 +165,7 @@ def analyze_cards(
     end_id[ends] = np.arange(len(ends))
     end_edges = np.flatnonzero(is_end[src] & is_end[dst])
     least = least_in_component(end_id[src[end_edges]], end_id[dst[end_edges]], len(ends))
-    # regions numbered by their first vertex, the one that names them
-    is_first = least == np.arange(len(ends))
-    end_region = (np.cumsum(is_first) - 1)[least]
+    end_region, _ = number_by_least(least)  # regions numbered by their first vertex
     reg_first = first_indices(end_region)  # index into ends of each region's first vertex
     reg_size = np.bincount(end_region)
     reg_comp = vcomp[ends[reg_first]]  # component of each region
@@ -291,10 +289,10 @@ def ring_layers(src: np.ndarray, dst: np.ndarray, n: int, sources: np.ndarray) -
 
     The walk starts at an added vertex n joined to every source, straight into CSR
     (rows by one sort of the keys ``src * (n + 1) + dst``; a COO conversion would also
-    sort each row and sum duplicates, which a walk does not need). scipy's walk gives the visiting
-    order and each vertex's predecessor; the hop counts then follow by pointer jumping,
-    log2 of the deepest hop count rounds of two gathers, instead of a Dijkstra walk with
-    its heap.
+    sort each row and sum duplicates, which a walk does not need). scipy's walk gives the
+    visiting order and each vertex's predecessor; the hop counts then follow by pointer
+    jumping, log2 of the deepest hop count rounds of two gathers, instead of a Dijkstra
+    walk with its heap.
 
     Parameters
     ----------

@@ -12,6 +12,7 @@ from pipeline.arrays import (
     first_indices,
     least_in_component,
     normalize,
+    number_by_least,
     rank_by_first,
     sort_by_key,
     stable_order,
@@ -111,4 +112,7 @@ def test_least_in_component_matches_scipy(shape, rounds, monkeypatch):
         labels = connected_components(
             sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False
         )[1]
-        assert np.array_equal(least_in_component(a, b, n), first_indices(labels)[labels])
+        least = least_in_component(a, b, n)
+        assert np.array_equal(least, first_indices(labels)[labels])
+        # and numbered as scipy numbers them, by least node
+        assert np.array_equal(number_by_least(least)[0], labels)
