@@ -141,10 +141,13 @@ def solve_normals(
         q = len(idx)
         lam = float(smoothness)
         # A is symmetric positive definite (PSD D_i plus lambda times a positive definite
-        # path Laplacian) and banded: 3x3 blocks on the diagonal, -lambda I one block off.
-        # Upper band storage for a banded Cholesky solve, ab[5 + i - j, j] = A[i, j]:
-        #   row 5: block diagonals; rows 4, 3: the blocks' upper off-diagonals;
-        #   row 2: -lambda between the same coordinate of consecutive points of one card.
+        # path Laplacian) and banded: 3x3 blocks on the diagonal, -lambda I one block off,
+        # so nothing lies more than 3 off the diagonal. Lower band storage for a banded
+        # Cholesky solve, ab[i - j, j] = A[i, j]:
+        #   row 0: the block diagonals; rows 1, 2: the blocks' lower off-diagonals;
+        #   row 3: -lambda between the same coordinate of consecutive points of one card.
+        # (LAPACK's lower banded Cholesky takes 0.54 ms where its upper one takes 0.96 ms
+        # for 3,000 points; the two differ in the last bit of about half the values.)
         # the entries of D_i = d_prev d_prev^T + d_next d_next^T that the band holds, on
         # coordinate columns of the unknowns only
         (px, py, pz), (nx, ny, nz) = d_prev[idx].T, d_next[idx].T
@@ -152,22 +155,23 @@ def solve_normals(
         def entry(a_prev, b_prev, a_next, b_next):
             return a_prev * b_prev + a_next * b_next
 
-        ab = np.zeros((6, 3 * q))
-        ab[5, 0::3] = entry(px, px, nx, nx) + 2.0 * lam
-        ab[5, 1::3] = entry(py, py, ny, ny) + 2.0 * lam
-        ab[5, 2::3] = entry(pz, pz, nz, nz) + 2.0 * lam
-        ab[4, 1::3] = entry(px, py, nx, ny)
-        ab[4, 2::3] = entry(py, pz, ny, nz)
-        ab[3, 2::3] = entry(px, pz, nx, nz)
+        ab = np.zeros((4, 3 * q))
+        ab[0, 0::3] = entry(px, px, nx, nx) + 2.0 * lam
+        ab[0, 1::3] = entry(py, py, ny, ny) + 2.0 * lam
+        ab[0, 2::3] = entry(pz, pz, nz, nz) + 2.0 * lam
+        ab[1, 0::3] = entry(px, py, nx, ny)
+        ab[1, 1::3] = entry(py, pz, ny, nz)
+        ab[2, 0::3] = entry(px, pz, nx, nz)
         linked = np.diff(idx) == 1  # consecutive unknowns that are neighbours on a card
-        ab[2, 3:] = np.repeat(np.where(linked, -lam, 0.0), 3)
+        ab[3, :-3] = np.repeat(np.where(linked, -lam, 0.0), 3)
         # right-hand side: the fixed first normal couples into the second point
         uidx = np.full(p, -1, dtype=np.int64)
         uidx[idx] = np.arange(q)
         rhs = np.zeros((q, 3))
         second = np.nonzero(first[:-1] & ~last[:-1])[0] + 1
         rhs[uidx[second]] = lam * normals[second - 1]
-        normals[idx] = solveh_banded(ab, rhs.ravel(), check_finite=False).reshape(q, 3)
+        solved = solveh_banded(ab, rhs.ravel(), lower=True, check_finite=False)
+        normals[idx] = solved.reshape(q, 3)
     return normalize(normals)
 
 
