@@ -136,6 +136,7 @@ def analyze_cards(
     -------
     dict with
         ``cause`` : (c,) int64, 0 valid, else 1 + index into ``CARD_CAUSES``;
+        ``vertex_component`` : (n,) int64, the component of each vertex;
         ``card_length`` : (v,) int64, points of each valid card (component order);
         ``card_k`` : (v,) int64;
         ``points``, ``axis_a``, ``axis_b`` : (p, 3) float64, one row per ring or apex,
@@ -144,8 +145,10 @@ def analyze_cards(
     n, c = len(vertices), len(watertight)
     cause = np.zeros(c, dtype=np.int64)
     cause[~watertight] = CAUSE_CODE[CardCause.OPEN]
+    vcomp = np.zeros(n, dtype=np.int64)
+    vcomp[np.asarray(faces).ravel()] = np.repeat(face_component, 3)
     if n == 0 or c == 0:
-        return _empty_result(cause)
+        return _empty_result(cause, vcomp)
     # Half-edges straight from the faces, no edge de-duplication: on a watertight
     # component every edge lies in exactly two faces, so a vertex's degree equals its
     # number of faces and duplicate entries do not change graph connectivity.
@@ -153,8 +156,6 @@ def analyze_cards(
     # runs src[i] -> dst[i], edges 01, 12, 20 of every face in turn.
     f0, f1, f2 = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).T)
     src, dst = np.concatenate([f0, f1, f2]), np.concatenate([f1, f2, f0])
-    vcomp = np.zeros(n, dtype=np.int64)
-    vcomp[faces.ravel()] = np.repeat(face_component, 3)
     degree = np.bincount(src, minlength=n)
 
     # end regions: components of the subgraph of vertices whose degree is not 6
@@ -164,7 +165,8 @@ def analyze_cards(
     end_id = np.full(n, -1, dtype=np.int64)
     end_id[ends] = np.arange(len(ends))
     end_edges = np.flatnonzero(is_end[src] & is_end[dst])
-    least = least_in_component(end_id[src[end_edges]], end_id[dst[end_edges]], len(ends))
+    end_src, end_dst = src[end_edges], dst[end_edges]
+    least = least_in_component(end_id[end_src], end_id[end_dst], len(ends))
     end_region, _ = number_by_least(least)  # regions numbered by their first vertex
     reg_first = first_indices(end_region)  # index into ends of each region's first vertex
     reg_size = np.bincount(end_region)
@@ -178,7 +180,7 @@ def analyze_cards(
     cause[todo & (n_regions != 2)] = CAUSE_CODE[CardCause.BAD_ENDS]
     cand = cause == 0
     if not cand.any():
-        return _empty_result(cause)
+        return _empty_result(cause, vcomp)
 
     # region A: the component's first region (by first vertex), region B the other
     reg_order = np.lexsort((ends[reg_first], reg_comp))
@@ -188,12 +190,12 @@ def analyze_cards(
     reg_rank[reg_order] = is_second
     vreg = np.full(n, -1, dtype=np.int64)
     vreg[ends] = end_region
-    # apex vertex: adjacent to every other vertex of its region and to nothing else
-    vreg_src = vreg[src]
-    same_region = np.flatnonzero((vreg_src >= 0) & (vreg_src == vreg[dst]))
+    # apex vertex: adjacent to every other vertex of its region and to nothing else (the
+    # half-edges within a region are among those between end vertices)
+    same = vreg[end_src] == vreg[end_dst]
     # each edge twice
     in_deg = (
-        np.bincount(src[same_region], minlength=n) + np.bincount(dst[same_region], minlength=n)
+        np.bincount(end_src[same], minlength=n) + np.bincount(end_dst[same], minlength=n)
     ) // 2
     is_apex = (
         is_end & (in_deg == degree) & (degree == reg_size[np.maximum(vreg, 0)] - 1) & (degree >= 2)
@@ -250,7 +252,7 @@ def analyze_cards(
     sc, sl = slot_comp, slot_layer
     in_rings = (sl >= first_ring[sc]) & (sl <= last_ring[sc])
     off_size = np.bincount(sc[in_rings & (size[: len(sc)] != k[sc])], minlength=c)
-    ring_ok = (off_size == 0) & np.isin(k, (3, 4))
+    ring_ok = (off_size == 0) & ((k == 3) | (k == 4))
     todo = cause == 0
     cause[todo & ~ring_ok] = CAUSE_CODE[CardCause.IRREGULAR_RING]
 
@@ -334,10 +336,11 @@ def ring_layers(src: np.ndarray, dst: np.ndarray, n: int, sources: np.ndarray) -
     return np.where(reached, hops - 1, -1)[:n]
 
 
-def _empty_result(cause: np.ndarray) -> dict:
+def _empty_result(cause: np.ndarray, vcomp: np.ndarray) -> dict:
     z = np.zeros((0, 3))
     return {
         "cause": cause,
+        "vertex_component": vcomp,
         "card_length": np.zeros(0, np.int64),
         "card_k": np.zeros(0, np.int64),
         "points": z,
@@ -376,6 +379,7 @@ def _measure(vertices, vcomp, layer, valid, k, is_apex, cause, offs, n_layers) -
     used = np.flatnonzero(np.repeat(valid, n_layers))
     return {
         "cause": cause,
+        "vertex_component": vcomp,
         "card_length": n_layers[valid_ids].astype(np.int64),
         "card_k": k[valid_ids].astype(np.int64),
         "points": pts[used],
@@ -407,10 +411,8 @@ def find_units(comps: Components, p: UnitsParams) -> Cards:
     cause = res["cause"]
     valid = cause == 0
     # recall: merged vertices covered by a valid card
-    vcomp = np.zeros(len(comps.vertices), dtype=np.int64)
-    vcomp[comps.faces.ravel()] = np.repeat(comps.face_component, 3)
     covered = np.zeros(comps.n_merged_vertices, dtype=bool)
-    covered[comps.vertex_origin[valid[vcomp]]] = True
+    covered[comps.vertex_origin[valid[res["vertex_component"]]]] = True
     recall = float(covered.mean()) if comps.n_merged_vertices else 0.0
     counts = np.bincount(cause, minlength=len(CARD_CAUSES) + 1)
     stats = {f"n_cards_{cc.value}": int(counts[i + 1]) for i, cc in enumerate(CARD_CAUSES)}
