@@ -54,6 +54,7 @@ FACING_BONES = (
     ("leftUpperLeg", "rightUpperLeg"),
 )
 ROT_Y180 = np.diag([-1.0, 1.0, -1.0])
+_EYE3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -103,7 +104,13 @@ def _box_corners(lo, hi) -> np.ndarray:
 
 
 def _transform(points: np.ndarray, m: np.ndarray) -> np.ndarray:
-    return points @ m[:3, :3].T + m[:3, 3]
+    shift = m[:3, 3]
+    if np.array_equal(m[:3, :3], _EYE3) and not (np.signbit(shift) & (shift == 0)).any():
+        # a pure translation (every hair node of the real files): the product with the
+        # identity gives each coordinate back exactly (x * 1 + y * 0 + z * 0; a -0.0 that
+        # it may turn into +0.0 becomes +0.0 by any shift but -0.0), so one pass, not two
+        return points + shift
+    return points @ m[:3, :3].T + shift
 
 
 def _positions_bounds(doc: Document, prim: _Prim) -> np.ndarray | None:

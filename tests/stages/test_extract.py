@@ -337,3 +337,20 @@ def test_gltf_json_that_does_not_parse_is_unreadable(tmp_path):
         with pytest.raises(GltfError) as err:
             load_document(path)
         assert err.value.reason == "unreadable"
+
+
+def test_translation_fast_path_equals_the_matrix_product_bit_for_bit():
+    """A translation-only node's points are shifted, not multiplied by the identity: the
+    same bits, signed zeros included, for every shift (a -0.0 shift takes the product)."""
+    from stages.extract import _transform
+
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(500, 3))
+    points[rng.random((500, 3)) < 0.2] = 0.0
+    points[rng.random((500, 3)) < 0.2] = -0.0
+    for shift in ([0.0, 0.0, 0.0], [0.0, -1.25, 0.0], [3.5, 2.0, -0.0], [-0.0, -0.0, -0.0]):
+        m = np.eye(4)
+        m[:3, 3] = shift
+        product = points @ m[:3, :3].T + m[:3, 3]
+        got = _transform(points, m)
+        assert np.array_equal(got.view(np.uint64), product.view(np.uint64)), shift
