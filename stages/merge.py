@@ -114,7 +114,7 @@ def _sweep_pairs(points: np.ndarray, tolerance: float) -> np.ndarray | None:
     """
     proj = points @ SWEEP_AXIS
     order = np.argsort(proj)  # ties in any order: the pairs found are the same set
-    ps, vs = proj[order], points[order]
+    ps = proj[order]
     found = []
     for k in range(1, len(points)):
         cand = np.nonzero(ps[k:] - ps[:-k] <= tolerance)[0]
@@ -122,7 +122,8 @@ def _sweep_pairs(points: np.ndarray, tolerance: float) -> np.ndarray | None:
             break
         if k > MAX_SWEEP:
             return None
-        d = vs[cand + k] - vs[cand]
+        # only the candidates' points are read (a few per pass), not all of them in order
+        d = points[order[cand + k]] - points[order[cand]]
         near = cand[(d * d).sum(axis=1) <= tolerance * tolerance]
         found.append(np.stack([order[near], order[near + k]], axis=1))
     return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
@@ -180,7 +181,7 @@ def near_pairs(points: np.ndarray, tolerance: float, *, max_cell_vertices: int) 
 
 def cluster_vertices(
     vertices: np.ndarray, tolerance: float, *, max_cell_vertices: int = 64
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Label of each vertex's cluster, labels ordered by each cluster's first vertex.
 
     Parameters
@@ -195,15 +196,16 @@ def cluster_vertices(
     -------
     labels : (n,) int64
     first : (k,) int64, index of each cluster's first vertex (increasing)
+    points : (k, 3) float64, ``vertices[first]``
     """
     n = len(vertices)
     if n == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), vertices[:0]
     first, group = exact_groups(vertices)
     distinct = vertices[first]
     pairs = near_pairs(distinct, tolerance, max_cell_vertices=max_cell_vertices)
     if len(pairs) == 0:
-        return group, first  # already numbered by first occurrence
+        return group, first, distinct  # already numbered by first occurrence
     # clusters among the few points that have a near pair (a graph on all points would
     # cost as much again as the rest of the weld); every other point is its own cluster
     head = np.arange(len(distinct))
@@ -214,7 +216,7 @@ def cluster_vertices(
     # the points are numbered by first occurrence, so a cluster first occurs where its
     # least point does: the clusters in the order of their names
     cluster, is_head = number_by_least(head)
-    return cluster[group], first[is_head]
+    return cluster[group], first[is_head], distinct[is_head]
 
 
 def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> np.ndarray:
@@ -277,9 +279,10 @@ def merge_vertices(
     DensePile
         See :func:`near_pairs`.
     """
-    labels, first = cluster_vertices(vertices, tolerance, max_cell_vertices=max_cell_vertices)
+    labels, first, merged = cluster_vertices(
+        vertices, tolerance, max_cell_vertices=max_cell_vertices
+    )
     n_clusters = len(first)
-    merged = vertices[first]
     f = clean_faces(merged, labels[faces], min_area=min_area)
     used = np.zeros(n_clusters, dtype=bool)
     used[f.ravel()] = True

@@ -51,8 +51,10 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     following[ends - 1] = starts
     partner = np.empty(len(ks), dtype=np.int64)
     partner[order] = order[following]
-    # face f's out-edges are its half-edges f, f + m, f + 2m: row f of the CSR
-    out_faces = (partner % m).astype(np.int32).reshape(3, m).T.ravel()
+    # face f's out-edges are its half-edges f, f + m, f + 2m: row f of the CSR; half-edge
+    # h's face h % m read from a table (a gather, where % divides)
+    face_of = np.tile(np.arange(m, dtype=np.int32), 3)
+    out_faces = face_of[partner].reshape(3, m).T.ravel()
     graph = sp.csr_matrix(
         (np.ones(3 * m), out_faces, np.arange(0, 3 * m + 1, 3, dtype=np.int32)), shape=(m, m)
     )

@@ -311,10 +311,13 @@ def ring_layers(src: np.ndarray, dst: np.ndarray, n: int, sources: np.ndarray) -
     src = np.concatenate([src, np.full(len(sources), n)])
     dst = np.concatenate([dst, sources])
     indptr = np.zeros(n + 2, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n + 1), out=indptr[1:])
+    row_size = np.bincount(src, minlength=n + 1)
+    np.cumsum(row_size, out=indptr[1:])
     if (n + 1) ** 2 <= np.iinfo(np.int32).max:  # the (src, dst) keys fit int32: half
-        # the bytes to sort (n < 46K: every hairstyle of both corpora)
-        indices = np.sort((src * (n + 1) + dst).astype(np.int32)) % np.int32(n + 1)
+        # the bytes to sort (n < 46K: every hairstyle of both corpora); dst is each sorted
+        # key less its row's multiple (a subtraction, where % divides)
+        keys = np.sort((src * (n + 1) + dst).astype(np.int32))
+        indices = keys - np.repeat(np.arange(n + 1, dtype=np.int32), row_size) * np.int32(n + 1)
     elif n < 2**31:
         indices = np.sort((src << 32) | dst) & 0xFFFFFFFF
     else:
