@@ -100,7 +100,8 @@ def split_components(mesh: HairMesh, p: SplitParams | None = None) -> Components
     new_corners[other] = rank[len(used_v) + extra_of.ravel()]
     new_faces = new_corners.reshape(-1, 3)
     origin = np.empty(len(keys), dtype=np.int64)
-    origin[rank] = keys % n
+    origin[rank[: len(used_v)]] = used_v  # the vertex of each key (key % n, undivided)
+    origin[rank[len(used_v) :]] = extra % n
     out = Components(
         ident=mesh.ident,
         vertices=mesh.vertices[origin],
