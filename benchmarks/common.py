@@ -30,8 +30,12 @@ def source_version(*folders: str) -> str:
 
 
 def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
-    """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git)."""
-    version = source_version("stages/synthesize")
+    """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git).
+
+    The cache key hashes the generator and the shared modules it builds with (its cards
+    come from ``pipeline.cards``, their normals from ``pipeline.frames``), so a change
+    there makes a new corpus too."""
+    version = source_version("stages/synthesize", "pipeline", "schemas")
     tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}-{version}"
     out = CACHE / tag
     if (out / "DONE").exists():
