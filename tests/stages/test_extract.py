@@ -22,7 +22,7 @@ from pipeline.records import HairMesh, Rejected, hair_meshes_from_table
 from pipeline.runner import run_files
 from schemas import HAIR_MESH_SCHEMA, read_table
 from stages.extract import SPEC as EXTRACT
-from stages.extract import extract_file
+from stages.extract import _transform, extract_file
 from tests.conftest import REAL_FILES
 from tests.truth import load_truths
 
@@ -342,8 +342,6 @@ def test_gltf_json_that_does_not_parse_is_unreadable(tmp_path):
 def test_translation_fast_path_equals_the_matrix_product_bit_for_bit():
     """A translation-only node's points are shifted, not multiplied by the identity: the
     same bits, signed zeros included, for every shift (a -0.0 shift takes the product)."""
-    from stages.extract import _transform
-
     rng = np.random.default_rng(3)
     points = rng.normal(size=(500, 3))
     points[rng.random((500, 3)) < 0.2] = 0.0
