@@ -14,6 +14,7 @@ import importlib
 import logging
 import pkgutil
 import shutil
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -65,8 +66,10 @@ def chain(upto: str | None = None) -> tuple[StageSpec, ...]:
 def build(
     input_dir: str | Path, out: str | Path, params: Params, *, pointclouds: bool = True
 ) -> dict:
-    """extract -> ... -> parameterize per partition, then shards (+ point clouds) into ``out``."""
-    from stages.pointclouds import build_pointclouds
+    """extract -> ... -> parameterize per partition, then shards (+ point clouds) into
+    ``out``. The point clouds of each shard row group are sampled on the workers as the
+    shards pass writes the group (:func:`stages.pointclouds.cloud_stream`)."""
+    from stages.pointclouds import cloud_stream
     from stages.shards import build_shards
 
     out = Path(out)
@@ -76,11 +79,11 @@ def build(
     work = out / "work"
     with shared_cluster(params.execution, warm=warm_worker) as execution:
         params = dataclasses.replace(params, execution=execution)
-        run_files(params, work / "parameterized", chain())
-        metrics = build_shards(work / "parameterized", out, params)
-        if pointclouds:
-            build_pointclouds(out, out / POINTCLOUDS_DIR, params)
-    shutil.rmtree(work)
+        run_files(params, work / "parameterized", chain(), keep_claims=True)
+        clouds = cloud_stream(out, out / POINTCLOUDS_DIR, params) if pointclouds else nullcontext()
+        with clouds as on_group:
+            metrics = build_shards(work / "parameterized", out, params, on_group=on_group)
+            shutil.rmtree(work)  # while the workers sample the last groups' clouds
     return metrics
 
 

@@ -118,7 +118,7 @@ def shared_cluster(execution: ExecutionParams, *, warm: Callable[[], None] | Non
     worker's first task would otherwise pay (``client.run``; a worker that joins later
     pays them on its first task, as before).
     """
-    if execution.workers < 0 and not resolve_scheduler(execution):
+    if _in_process(execution):
         yield execution
         return
     with dask_client(execution) as client:
@@ -140,20 +140,23 @@ def map_tasks(
     execution: ExecutionParams,
     desc: str,
     isolation: Isolation | None = None,
+    cost: Sequence[float] | None = None,
 ) -> list:
     """``[fn(t) for t in tasks]``, in task order, with a progress bar.
 
     In this process when ``execution.workers == -1`` and no scheduler is named;
     otherwise on Dask, where a task that kills its worker is narrowed down by
-    ``isolation`` (without one, the worker death is raised).
+    ``isolation`` (without one, the worker death is raised). ``cost`` (one number per
+    task, e.g. its input bytes) hands the workers the costliest tasks first, so that the
+    last ones to finish are short ones and no worker idles long at the end; the results
+    stay in task order.
     """
     tasks = list(tasks)
-    in_process = execution.workers < 0 and not resolve_scheduler(execution)
-    if in_process or not tasks:
+    if _in_process(execution) or not tasks:
         allocator.tune_allocator()  # what the workers get from their environment
         return [fn(t) for t in tqdm(tasks, desc=desc, unit="part", leave=False)]
     with dask_client(execution) as client:
-        results, dead = _run(client, fn, tasks, desc)
+        results, dead = _run(client, fn, tasks, desc, cost)
         if dead and isolation is None:
             raise dead[0][1]
         for i, exc in dead:
@@ -168,13 +171,31 @@ def map_tasks(
         return results
 
 
-def _run(client, fn: Callable, tasks: list, desc: str) -> tuple[list, list]:
-    """Results of every task in order, and (index, exception) of those whose worker died."""
+def _in_process(execution: ExecutionParams) -> bool:
+    return execution.workers < 0 and not resolve_scheduler(execution)
+
+
+def _run(
+    client, fn: Callable, tasks: list, desc: str, cost: Sequence[float] | None = None
+) -> tuple[list, list]:
+    """Results of every task in order, and (index, exception) of those whose worker died.
+
+    Tasks are submitted by decreasing ``cost`` (stable), so the scheduler starts them in
+    that order (``Client.map`` gives its tasks priorities in list order)."""
+    order = list(range(len(tasks)))
+    if cost is not None:
+        order.sort(key=lambda i: -cost[i])
+    futures = client.map(fn, [tasks[i] for i in order], pure=False)
+    return _gather(futures, order, desc)
+
+
+def _gather(futures: list, order: Sequence[int], desc: str) -> tuple[list, list]:
+    """The results of ``futures`` (future j runs task ``order[j]``) in task order, and
+    (task index, exception) of each task whose worker died; other errors are raised."""
     from dask.distributed import as_completed
 
-    futures = client.map(fn, tasks, pure=False)
-    index = {f.key: i for i, f in enumerate(futures)}
-    results: list = [None] * len(tasks)
+    index = {f.key: i for i, f in zip(order, futures, strict=True)}
+    results: list = [None] * len(futures)
     dead = []
     for fut in tqdm(as_completed(futures), total=len(futures), desc=desc, unit="part", leave=False):
         try:
@@ -184,3 +205,58 @@ def _run(client, fn: Callable, tasks: list, desc: str) -> tuple[list, list]:
                 raise
             dead.append((index[fut.key], exc))
     return results, sorted(dead, key=lambda d: d[0])
+
+
+class TaskStream:
+    """Tasks submitted one at a time while the caller goes on with its own work: the
+    point clouds of each shard row group as the shards pass writes it, so the workers
+    sample while the driver writes. Results in submission order (:attr:`results`) once
+    the ``with`` block of :func:`task_stream` ends; a worker's death is raised there.
+
+    A task carries its data (a row group), and the driver can write groups faster than
+    the workers sample them, so at most ``max_pending`` tasks are queued or running:
+    :meth:`submit` waits for one to finish before it queues another. The memory held
+    stays a few groups' whatever the corpus size.
+    """
+
+    def __init__(self, fn: Callable, client, max_pending: int = 1):
+        self.fn, self.client = fn, client
+        self.max_pending = max(1, max_pending)
+        self.futures: list = []
+        self.pending: set = set()
+        self.results: list = []
+
+    def submit(self, task) -> None:
+        if self.client is None:  # in this process: now
+            self.results.append(self.fn(task))
+            return
+        from dask.distributed import wait
+
+        while len(self.pending) >= self.max_pending:
+            self.pending = wait(self.pending, return_when="FIRST_COMPLETED").not_done
+        future = self.client.submit(self.fn, task, pure=False)
+        self.futures.append(future)
+        self.pending.add(future)
+
+
+#: tasks a :class:`TaskStream` keeps queued or running per worker thread: one running,
+#: one ready to start when it ends
+STREAM_DEPTH = 2
+
+
+@contextmanager
+def task_stream(fn: Callable, *, execution: ExecutionParams, desc: str):
+    """A :class:`TaskStream` of ``fn`` on the configured workers (or in this process,
+    as :func:`map_tasks`); leaving the block waits for every task."""
+    if _in_process(execution):
+        allocator.tune_allocator()
+        yield TaskStream(fn, None)
+        return
+    with dask_client(execution) as client:
+        threads = sum(client.nthreads().values()) or 1
+        stream = TaskStream(fn, client, max_pending=STREAM_DEPTH * threads)
+        yield stream
+        results, dead = _gather(stream.futures, range(len(stream.futures)), desc)
+        if dead:
+            raise dead[0][1]
+        stream.results = results

@@ -207,9 +207,13 @@ def partitions(files: list[str], size: int) -> list[tuple[str, ...]]:
     return [tuple(files[i : i + size]) for i in range(0, len(files), size)] or [()]
 
 
-def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -> Path:
+def run_files(
+    params: Params, out_dir: str | Path, specs: Sequence[StageSpec], *, keep_claims: bool = False
+) -> Path:
     """Every input file through ``specs``, one output part per partition; the report
-    holds the rejects."""
+    holds the rejects. ``keep_claims`` leaves the claims folder (``claims_dir(out_dir)``,
+    thousands of small files) for a caller that deletes ``out_dir`` later anyway, at a
+    moment when the workers are busy (``animehair build``)."""
     root = Path(params.input.dir).resolve()  # tasks may run on other machines' workers
     out_dir = reset_dir(out_dir)
     files = input_files(root)
@@ -222,12 +226,18 @@ def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -
     ]
     desc = _chain_name(specs)
     rows = map_tasks(
-        file_part, tasks, execution=params.execution, desc=desc, isolation=FILE_ISOLATION
+        file_part,
+        tasks,
+        execution=params.execution,
+        desc=desc,
+        isolation=FILE_ISOLATION,
+        cost=[sum(_size(root / f) for f in t.files) for t in tasks],
     )
     duplicates, late = claims.resolve()
-    for part, sources in late.items():
-        _drop_sources(Path(part), sources, specs[-1].out_schema)
-    claims.remove()
+    drops = [DropTask(p, tuple(sorted(s)), specs[-1].out_schema) for p, s in sorted(late.items())]
+    map_tasks(drop_sources, drops, execution=params.execution, desc="late duplicates")
+    if not keep_claims:
+        claims.remove()
     # a later file of a key that went on (it claimed first) and was rejected further down
     # has a row of its own too: its duplicate row replaces it, one row per file
     superseded = {r["source"] for r in duplicates}
@@ -244,15 +254,35 @@ def run_files(params: Params, out_dir: str | Path, specs: Sequence[StageSpec]) -
     return out_dir
 
 
-def _drop_sources(part: Path, sources: set[str], schema: pa.Schema) -> None:
-    """Rewrite a part without the rows of ``sources``: the later files of a key whose
-    chain went on because they claimed it first (both tasks running at once). Read as
-    ``schema``, it is written as its task would have written it without them."""
+def _size(path: Path) -> int:
+    """A file's bytes: a partition's cost is about its files' bytes (0 for a file gone
+    since the listing; its task reports it)."""
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0
+
+
+@dataclass(frozen=True)
+class DropTask:
+    """A part to rewrite without the rows of ``sources``, read as ``schema``."""
+
+    part: str
+    sources: tuple[str, ...]
+    schema: pa.Schema
+
+
+def drop_sources(task: DropTask) -> None:
+    """Rewrite a part without the rows of ``task.sources``: the later files of a key whose
+    chain went on because they claimed it first (both tasks running at once). It is
+    written as its task would have written it without them. One task per part, on the
+    workers: they are idle between the chain and the next step."""
     import pyarrow.compute as pc  # 40 ms of every worker's start-up, for a rare rewrite
 
-    table = schemas.read_table(part, schema)
-    keep = pc.invert(pc.is_in(table.column("source"), pa.array(sorted(sources), pa.string())))
-    write_table(table.filter(keep).combine_chunks(), part)
+    table = schemas.read_table(task.part, task.schema)
+    sources = pa.array(list(task.sources), pa.string())
+    keep = pc.invert(pc.is_in(table.column("source"), sources))
+    write_table(table.filter(keep).combine_chunks(), task.part)
 
 
 def run_parts(spec: StageSpec, params: Params, src_dir: str | Path, out_dir: str | Path) -> Path:

@@ -7,6 +7,7 @@ model is conditioned on exactly what the representation can express.
 from __future__ import annotations
 
 import logging
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import pyarrow.parquet as pq
 import schemas
 from pipeline import records as rec
 from pipeline.cards import build_mesh
-from pipeline.executor import map_tasks
+from pipeline.executor import map_tasks, task_stream
 from pipeline.io import atomic_path, parquet_options, reset_dir
 from pipeline.layout import cloud_path, shard_files
 from pipeline.params import Params, PointcloudsParams, load_params
@@ -40,12 +41,15 @@ CLOUD_BATCH = 16
 
 @dataclass(frozen=True)
 class CloudTask:
-    """The point clouds of one row group of one shard (one output file)."""
+    """The point clouds of one row group of one shard (one output file): the group read
+    from the shard file (``src``, ``row_group``), or its rows as they were written
+    (``rows``, :func:`cloud_stream`)."""
 
-    src: str
-    row_group: int
     out: str
     params: PointcloudsParams
+    src: str = ""
+    row_group: int = 0
+    rows: pa.Table | None = None
 
 
 def _cloud_table(rows: list[rec.Hairstyle], p: PointcloudsParams) -> pa.Table:
@@ -64,8 +68,12 @@ def _cloud_table(rows: list[rec.Hairstyle], p: PointcloudsParams) -> pa.Table:
 def cloud_part(task: CloudTask) -> int:
     """Point clouds of one shard row group, sampled in small batches, written as one
     row group in the shard's row order."""
-    src = schemas.open_parquet(task.src, schemas.HAIRSTYLE_SCHEMA)
-    group = schemas.read_row_group(src, task.row_group, schemas.HAIRSTYLE_SCHEMA, where=task.src)
+    group = task.rows
+    if group is None:
+        src = schemas.open_parquet(task.src, schemas.HAIRSTYLE_SCHEMA)
+        group = schemas.read_row_group(
+            src, task.row_group, schemas.HAIRSTYLE_SCHEMA, where=task.src
+        )
     rows = rec.hairstyles_from_table(group.cast(schemas.HAIRSTYLE_SCHEMA))
     batches = [
         _cloud_table(rows[i : i + CLOUD_BATCH], task.params)
@@ -87,11 +95,42 @@ def build_pointclouds(shards_root: str | Path, out_dir: str | Path, params: Para
     """One task (and one output file) per row group of every shard, in shard order."""
     out_dir = reset_dir(out_dir)
     tasks = [
-        CloudTask(str(shard), g, str(cloud_path(out_dir, si, g)), params.pointclouds)
+        CloudTask(str(cloud_path(out_dir, si, g)), params.pointclouds, str(shard), g)
         for si, shard in enumerate(shard_files(Path(shards_root).resolve()))
         for g in range(pq.ParquetFile(shard).num_row_groups)
     ]
     return sum(map_tasks(cloud_part, tasks, execution=params.execution, desc="pointclouds"))
+
+
+#: a row group's clouds before its shard's place among the shards is known
+PENDING_PREFIX = ".pending-"
+
+
+@contextmanager
+def cloud_stream(shards_root: str | Path, out_dir: str | Path, params: Params):
+    """The point clouds of each shard row group as the shards pass writes it: yields the
+    ``on_group`` of :func:`stages.shards.build_shards`. The same files as
+    :func:`build_pointclouds` run after the shards, but the workers sample while the
+    driver writes shards, the report and the dataset card, instead of waiting for them.
+
+    A group's file is named by its shard's index among all shards (:func:`cloud_path`),
+    known only when the last shard is written; each file waits under a pending name
+    until then.
+    """
+    out_dir = reset_dir(out_dir)
+    pending: list[tuple[Path, int, Path]] = []  # (shard, row group, pending file)
+
+    def on_group(shard: Path, group: int, rows: pa.Table) -> None:
+        tmp = out_dir / f"{PENDING_PREFIX}{shard.stem}-{group:05d}.parquet"
+        pending.append((shard, group, tmp))
+        # its own buffers: a slice would send the whole table it was cut from
+        stream.submit(CloudTask(str(tmp), params.pointclouds, rows=rows.combine_chunks()))
+
+    with task_stream(cloud_part, execution=params.execution, desc="pointclouds") as stream:
+        yield on_group
+    index = {s.resolve(): i for i, s in enumerate(shard_files(Path(shards_root)))}
+    for shard, group, tmp in pending:
+        tmp.replace(cloud_path(out_dir, index[shard.resolve()], group))
 
 
 def main() -> None:

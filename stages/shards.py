@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import logging
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -83,11 +84,21 @@ class ShardWriter:
 
     Rows are buffered into groups of exactly ``row_group_size`` (the last of a shard may
     be shorter), so the bytes do not depend on how the input was partitioned.
+    ``on_group(shard, index, table)``, when given, gets every row group as it is written:
+    the shard's final path, the group's index in it and its rows.
     """
 
-    def __init__(self, root: Path, split: str, p: ShardsParams, metadata: dict[bytes, bytes]):
+    def __init__(
+        self,
+        root: Path,
+        split: str,
+        p: ShardsParams,
+        metadata: dict[bytes, bytes],
+        on_group: Callable[[Path, int, pa.Table], None] | None = None,
+    ):
         self.root, self.split = root, split
         self.p = p
+        self.on_group = on_group
         self.group = min(p.row_group_size, p.hairstyles_per_shard)
         self.schema = schemas.HAIRSTYLE_SCHEMA.with_metadata(
             {**schemas.HAIRSTYLE_SCHEMA.metadata, **metadata}
@@ -121,6 +132,8 @@ class ShardWriter:
             self._open()
         group = table.slice(0, n).replace_schema_metadata(self.schema.metadata)
         self.writer.write_table(group, row_group_size=n)
+        if self.on_group is not None:  # every earlier group of this shard is a full one
+            self.on_group(self.paths[-1], self.rows_in_shard // self.group, group)
         rest = table.slice(n)
         self.pending, self.n_pending = ([rest] if rest.num_rows else []), rest.num_rows
         self.rows_in_shard += n
@@ -144,8 +157,17 @@ class ShardWriter:
         return self.paths
 
 
-def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> dict:
-    """Dedup, split and write the shards, the final report and the metrics."""
+def build_shards(
+    param_dir: str | Path,
+    out_dir: str | Path,
+    params: Params,
+    *,
+    on_group: Callable[[Path, int, pa.Table], None] | None = None,
+) -> dict:
+    """Dedup, split and write the shards, the final report and the metrics.
+
+    ``on_group`` gets each shard row group as it is written (:class:`ShardWriter`).
+    """
     import pyarrow.compute as pc  # here only: the workers import this module, never use it
 
     p = params.shards
@@ -186,7 +208,7 @@ def build_shards(param_dir: str | Path, out_dir: str | Path, params: Params) -> 
         b"animehair.n_hairstyles": str(len(keep)).encode(),
         **{f"animehair.n_{s}".encode(): str(counts.get(s, 0)).encode() for s in SPLITS},
     }
-    writers = {s: ShardWriter(out_dir, s, p, meta) for s in SPLITS}
+    writers = {s: ShardWriter(out_dir, s, p, meta, on_group) for s in SPLITS}
     report = read_report(param_dir)
     rank = {(pi, ri): n for n, (_s, pi, ri, _h, _i) in enumerate(entries)}
     n_points = 0

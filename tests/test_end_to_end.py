@@ -10,10 +10,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow.dataset as ds
+import pyarrow.parquet as pq
 import pytest
 
 import schemas
 from pipeline.build import build
+from pipeline.layout import shard_files
+from stages.pointclouds import build_pointclouds
 from tests.truth import card_errors, load_truths, read_shards
 
 #: control points must match the truth this closely (normalized units)
@@ -115,6 +118,29 @@ def test_pointclouds(built, params):
         ds.dataset(built / "shards").to_table(columns=["hairstyle_id"]).column(0).to_pylist()
     )
     assert set(table.column("hairstyle_id").to_pylist()) <= shard_ids
+
+
+def test_clouds_sampled_during_the_shards_pass_equal_the_pointclouds_stage(
+    corpus, params, tmp_path
+):
+    """``build`` samples each row group's clouds as the shards pass writes it; the DVC
+    stage reads the finished shards. Same files, with several shards per split and
+    several row groups per shard, so that every file's shard index and group index count."""
+    p = params.replace(
+        shards={"hairstyles_per_shard": 5, "row_group_size": 2}, pointclouds={"n_points": 300}
+    )
+    out = tmp_path / "out"
+    build(corpus, out, p, pointclouds=True)
+    again = tmp_path / "again"
+    build_pointclouds(out, again, p)
+
+    def digests(folder: Path) -> dict[str, str]:
+        return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in folder.iterdir()}
+
+    groups = sum(pq.ParquetFile(f).num_row_groups for f in shard_files(out))
+    assert len(shard_files(out)) > 3 and groups > len(shard_files(out))
+    assert digests(out / "pointclouds") == digests(again)
+    assert len(digests(again)) == groups  # one file per row group, nothing left pending
 
 
 def _hashes(out: Path) -> dict[str, str]:
