@@ -1,6 +1,7 @@
 """The whole data path at scale: hairstyles/s on 1 and 2 workers, peak RSS, bytes.
 
-    python -m benchmarks.build [--n 1000] [--real 400] [--workers 2] [--no-pointclouds]
+    python -m benchmarks.build [--n 1000] [--real 400] [--workers 2] [--repeat 3]
+                               [--no-pointclouds]
 
 Two corpora, each built end to end (extract -> shards, point clouds included) on a Dask
 LocalCluster of single-threaded worker processes (the stages' own cluster), first with
@@ -13,7 +14,10 @@ one worker, then with ``--workers``:
 
 The rates are steady-state ones: the cluster is started and its workers warmed (their
 imports done, as ``animehair build`` does at its cluster's start) before the clock
-starts, and that start-up is printed on its own. The official preprocessing's 0.85 s
+starts, and that start-up is printed on its own. Each rate is the median of
+``--repeat`` builds on that cluster, printed with the slowest and fastest: this kind of
+machine's speed has been seen to swing by 1.5x from one minute to the next; the machine
+check (``benchmarks.common.machine_check``) before and after says how fast it ran. The official preprocessing's 0.85 s
 per hairstyle (issue 12, measured on this machine kind) is the anchor the rates are set
 against.
 """
@@ -23,10 +27,11 @@ from __future__ import annotations
 import dataclasses
 import resource
 import shutil
+import statistics
 import time
 from pathlib import Path
 
-from benchmarks.common import CACHE, REAL_VROID, corpus, parser, real_copies
+from benchmarks.common import CACHE, REAL_VROID, corpus, parser, print_machine_check, real_copies
 from pipeline.build import build, warm_worker
 from pipeline.executor import shared_cluster
 from pipeline.params import Params, default_params
@@ -46,38 +51,46 @@ def _sizes(out: Path) -> dict[str, int]:
     return sizes
 
 
-def timed_build(root: Path, params: Params, workers: int, pointclouds: bool, tag: str):
-    """(seconds, metrics, peak RSS per worker, out, start-up seconds) of one build on a
-    fresh cluster, started (and its workers warmed, as ``build`` does) before the clock."""
+def timed_builds(
+    root: Path, params: Params, workers: int, pointclouds: bool, tag: str, repeat: int
+):
+    """(seconds of each build, metrics, peak RSS per worker, out, start-up seconds) of
+    ``repeat`` builds on one fresh cluster, started (and its workers warmed, as ``build``
+    does) before the clock."""
     from dask.distributed import Client
 
     out = CACHE / f"build-{tag}-w{workers}"
-    shutil.rmtree(out, ignore_errors=True)
     t_start = time.perf_counter()
     with shared_cluster(
         dataclasses.replace(params.execution, workers=workers), warm=warm_worker
     ) as execution:
         startup = time.perf_counter() - t_start
         p = dataclasses.replace(params, execution=execution)
-        t0 = time.perf_counter()
-        metrics = build(root, out, p, pointclouds=pointclouds)
-        wall = time.perf_counter() - t0
+        walls = []
+        for _ in range(repeat):
+            shutil.rmtree(out, ignore_errors=True)
+            t0 = time.perf_counter()
+            metrics = build(root, out, p, pointclouds=pointclouds)
+            walls.append(time.perf_counter() - t0)
         with Client(execution.scheduler) as client:
             rss = client.run(_peak_rss_mib)
-    return wall, metrics, rss, out, startup
+    return walls, metrics, rss, out, startup
 
 
 def bench(name: str, root: Path, params: Params, args) -> None:
     rates = {}
     for w in sorted({1, args.workers}):
-        wall, metrics, rss, out, startup = timed_build(
-            root, params, w, not args.no_pointclouds, name
+        walls, metrics, rss, out, startup = timed_builds(
+            root, params, w, not args.no_pointclouds, name, args.repeat
         )
         n_in, n_ok = metrics["inputs"], metrics["accepted"]
+        wall = statistics.median(walls)
         rates[w] = n_in / wall
+        spread = f" (median of {len(walls)}: {n_in / max(walls):.1f}-{n_in / min(walls):.1f})"
         print(
             f"{name}, {w} worker(s): {n_in} files in {wall:.1f} s -> {rates[w]:.1f} "
-            f"hairstyles/s ({n_ok} accepted, {n_ok / wall:.1f}/s); cluster start and "
+            f"hairstyles/s{spread if len(walls) > 1 else ''} ({n_ok} accepted, "
+            f"{n_ok / wall:.1f}/s); cluster start and "
             f"warm-up {startup:.1f} s, not in the rate; peak RSS per worker "
             + ", ".join(f"{v:.0f} MiB" for v in rss.values())
         )
@@ -97,6 +110,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=1000, help="generated characters (0: none)")
     ap.add_argument("--real", type=int, default=400, help="distinct real copies (0: none)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3, help="builds per rate (the median)")
     ap.add_argument("--no-pointclouds", action="store_true")
     args = ap.parse_args()
     # inputs are made in a child process: this process (and its workers) start small
@@ -107,11 +121,13 @@ def main() -> None:
         generated = pool.submit(corpus, args.n).result() if args.n else None
         real = pool.submit(real_copies, args.real).result() if args.real else None
     params = default_params()
+    print_machine_check("before")
     if real is not None and REAL_VROID.exists():
         every_card = params.replace(gates={"min_recall": 0.0})
         bench(f"real copies (n={args.real})", real, every_card, args)
     if generated is not None:
         bench(f"generated (n={args.n})", generated, params, args)
+    print_machine_check("after")
 
 
 if __name__ == "__main__":

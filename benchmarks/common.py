@@ -128,6 +128,48 @@ def parser(doc: str) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(description=doc)
 
 
+def machine_check(repeats: int = 7) -> float:
+    """Milliseconds of one fixed numpy / scipy workload like the data path's (a sort, a
+    unique, gathers, a graph's components; the median of ``repeats``).
+
+    This kind of machine's speed has swung by 1.5x between minutes with the same code, so
+    the benchmarks print this before and after their runs: figures of two runs compare
+    only as far as their checks agree.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(0)
+    keys = rng.integers(0, 1 << 40, 200_000)
+    dups = rng.integers(0, 50_000, 200_000)
+    values = rng.random(1_000_000)
+    where = rng.integers(0, len(values), 1_000_000)
+    n = 50_000
+    edges = rng.integers(0, n, (2, 150_000))
+    graph = sp.csr_matrix((np.ones(edges.shape[1]), edges), shape=(n, n))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        np.sort(keys)
+        np.unique(dups, return_inverse=True)
+        values[where].sum()
+        connected_components(graph, directed=False)
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times))
+
+
+def print_machine_check(when: str) -> None:
+    """:func:`machine_check` in a child process: its large arrays would move glibc's
+    dynamic mmap threshold in this one, and with it the timings that follow."""
+    import subprocess
+    import sys
+
+    code = "from benchmarks.common import machine_check; print(machine_check())"
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True)
+    ms = float(out.stdout.split()[-1]) if out.returncode == 0 else float("nan")
+    print(f"machine check ({when}): {ms:.2f} ms (benchmarks.common.machine_check)")
+
+
 class Timer:
     def __init__(self):
         self.total = 0.0

@@ -13,7 +13,9 @@ is printed too.
 
 The stages run with the allocator settings the executor gives every process that runs
 them (``pipeline.allocator``); the real files are first timed with glibc's defaults, in
-the same run, as the baseline of that setting.
+the same run, as the baseline of that setting. A machine check (a fixed numpy / scipy
+workload, ``benchmarks.common.machine_check``) is timed before and after: this kind of
+machine's speed swings between minutes, and the check says how fast it was.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import REAL_VROID, corpus, parser
+from benchmarks.common import REAL_VROID, corpus, parser, print_machine_check
 from pipeline.allocator import tune_allocator
 from pipeline.build import chain
 from pipeline.io import input_files
@@ -124,6 +126,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=60)
     ap.add_argument("--runs", type=int, default=5)
     args = ap.parse_args()
+    root = corpus(args.n, clean=True)  # made (or found cached) before the clock
+    print_machine_check("before")
     p = default_params()
     real = [REAL_VROID / f for f in input_files(REAL_VROID)] if REAL_VROID.exists() else []
     every_card = p.replace(gates={"min_recall": 0.0})  # the recall gate would stop 3 of 4
@@ -141,10 +145,10 @@ def main() -> None:
             f"  the official preprocessing: {OFFICIAL_S:.2f} s per real file -> "
             f"{OFFICIAL_S / per:.0f}x faster here (target: <= 10 ms, about 85x)"
         )
-    root = corpus(args.n, clean=True)
     files = [root / f for f in input_files(root)]
     table("generated characters (about 22K triangles)", files, p, args.runs)
     baselines(files[:20], p)
+    print_machine_check("after")
 
 
 if __name__ == "__main__":
