@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from pathlib import Path
 
 import torch
@@ -25,8 +26,6 @@ def save(
     optimizer: torch.optim.Optimizer | None = None,
     extra: dict | None = None,
 ) -> Path:
-    from safetensors.torch import save_file
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
@@ -39,13 +38,34 @@ def save(
     if extra:
         meta["extra"] = json.dumps(extra)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    save_file(state, str(tmp), metadata=meta)
+    tmp.write_bytes(safetensors_bytes(state, meta))
     tmp.replace(path)
     if optimizer is not None:
         opt_tmp = path.with_name(f".{path.stem}.optim.tmp-{os.getpid()}")
         torch.save({"optimizer": optimizer.state_dict(), "step": step}, opt_tmp)
         opt_tmp.replace(optimizer_path(path))
     return path
+
+
+def safetensors_bytes(state: dict[str, torch.Tensor], metadata: dict[str, str]) -> bytes:
+    """The safetensors file of ``state`` with its metadata keys in sorted order.
+
+    safetensors writes the metadata from a Rust ``HashMap``, in an order that changes from
+    one call to the next, so the same weights gave files of different bytes and DVC saw a
+    new model after every retraining. The header is written again with the metadata
+    sorted; the tensors' entries and data are left as they are (their offsets count from
+    the end of the header).
+    """
+    from safetensors.torch import save
+
+    raw = save(state, metadata=metadata)
+    n = struct.unpack("<Q", raw[:8])[0]
+    header = json.loads(raw[8 : 8 + n])
+    if "__metadata__" in header:
+        header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
+    text = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode()
+    text += b" " * (-len(text) % 8)  # the data starts 8-byte aligned, as safetensors pads it
+    return struct.pack("<Q", len(text)) + text + raw[8 + n :]
 
 
 def optimizer_path(path: str | Path) -> Path:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -111,6 +112,29 @@ def test_checkpoint_round_trip(tmp_path):
     torch.testing.assert_close(model(batch, W)[0]["x"], again(batch, W)[0]["x"])
     assert step == 7 and cfg2 == cfg
     assert checkpoint.read_metadata(path)["tokenizer"]
+
+def test_the_same_weights_give_the_same_checkpoint_bytes(tmp_path):
+    """safetensors writes its metadata in a hash map's order, new at every call: without
+    the sorted header, DVC saw a new model after every retraining of the same weights."""
+    model, cfg = _model(seed=5), tiny()
+    extra = {"note": "é", "n": 1}  # a non-ASCII value goes through the header as written
+    paths = [
+        checkpoint.save(tmp_path / f"m{i}.safetensors", model, cfg, step=7, extra=extra)
+        for i in range(4)
+    ]
+    first = paths[0].read_bytes()
+    assert all(p.read_bytes() == first for p in paths[1:])
+    n = int.from_bytes(first[:8], "little")
+    assert n % 8 == 0
+    meta = json.loads(first[8 : 8 + n])["__metadata__"]
+    assert list(meta) == sorted(meta)
+    assert checkpoint.read_metadata(paths[0]) == meta
+    assert json.loads(meta["extra"]) == extra
+    again, cfg2, step = checkpoint.load(paths[-1])
+    for name, tensor in model.state_dict().items():
+        assert torch.equal(tensor, again.state_dict()[name]), name
+    assert (cfg2, step) == (cfg, 7)
+
 
 
 def test_paper_config_size():
