@@ -89,12 +89,9 @@ def build(
 
 def warm_worker() -> None:
     """The imports of a worker's first task, done before it: every stage module (numpy,
-    scipy, pyarrow), and pandas, which pyarrow imports on its first array built from
-    Python objects. About 0.5 s per worker process here, once."""
-    import pyarrow as pa
-
+    scipy, pyarrow). Not pandas: the tasks build and read their Arrow arrays without it
+    (:mod:`pipeline.arrow`)."""
     chain()
-    pa.array([0])
 
 
 def reference_mesh(path: str | Path, source: str, params: Params):

@@ -89,7 +89,13 @@ def reset_dir(path: str | Path) -> Path:
 
 
 def report_table(rows: Sequence[dict]) -> pa.Table:
-    return pa.Table.from_pylist(list(rows), schema=schemas.REPORT_SCHEMA)
+    """Report rows (dicts; a missing key is null) as ``REPORT_SCHEMA``."""
+    from pipeline import arrow
+
+    rows = list(rows)
+    s = schemas.REPORT_SCHEMA
+    columns = [arrow.array([r.get(f.name) for r in rows], f.type) for f in s]
+    return pa.Table.from_arrays(columns, schema=s)
 
 
 def read_report(stage_dir: str | Path) -> list[dict]:

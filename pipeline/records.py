@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
+from pipeline import arrow
 from pipeline.provenance import UNKNOWN, Provenance
 from schemas import STAT_NAMES
 
@@ -162,21 +163,23 @@ def list_array(arrays: Sequence[np.ndarray], value_type: pa.DataType) -> pa.Arra
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
     np_type = value_type.to_pandas_dtype()
     values = np.concatenate(flat).astype(np_type) if flat else np.zeros(0, np_type)
-    return pa.ListArray.from_arrays(pa.array(offsets), pa.array(values, type=value_type))
+    return pa.ListArray.from_arrays(
+        arrow.array(offsets, pa.int32()), arrow.array(values, value_type)
+    )
 
 
 def list_values(column: pa.ChunkedArray | pa.Array) -> Iterator[np.ndarray]:
     """The numpy values of each list of a list column, in row order (zero-copy where possible)."""
     chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
     for chunk in chunks:
-        offsets = chunk.offsets.to_numpy()
+        offsets = arrow.list_offsets(chunk)
         values = chunk.values
         if pa.types.is_string(values.type):
             vals = values.to_pylist()
             for i in range(len(chunk)):
                 yield np.array(vals[offsets[i] : offsets[i + 1]], dtype=object)
             continue
-        arr = values.to_numpy(zero_copy_only=False)
+        arr = arrow.to_numpy(values)
         for i in range(len(chunk)):
             yield arr[offsets[i] : offsets[i + 1]]
 
@@ -187,20 +190,20 @@ def _column_lists(table: pa.Table, name: str) -> list[np.ndarray]:
 
 def _stats_columns(rows: Sequence, schema: pa.Schema) -> dict[str, pa.Array]:
     return {
-        k: pa.array([r.stats.get(k) for r in rows], type=schema.field(k).type) for k in STAT_NAMES
+        k: arrow.array([r.stats.get(k) for r in rows], schema.field(k).type) for k in STAT_NAMES
     }
 
 
 def _identity_columns(idents: Sequence[Identity], schema: pa.Schema) -> dict[str, pa.Array]:
     return {
-        "hairstyle_id": pa.array([i.hairstyle_id for i in idents], pa.string()),
-        "source": pa.array([i.source for i in idents], pa.string()),
-        "source_sha256": pa.array([i.source_sha256 for i in idents], pa.string()),
+        "hairstyle_id": arrow.array([i.hairstyle_id for i in idents], pa.string()),
+        "source": arrow.array([i.source for i in idents], pa.string()),
+        "source_sha256": arrow.array([i.source_sha256 for i in idents], pa.string()),
         "norm_center": list_array([i.norm_center for i in idents], pa.float64()),
-        "norm_scale": pa.array([i.norm_scale for i in idents], pa.float64()),
-        "norm_source": pa.array([i.norm_source for i in idents], pa.string()),
+        "norm_scale": arrow.array([i.norm_scale for i in idents], pa.float64()),
+        "norm_source": arrow.array([i.norm_source for i in idents], pa.string()),
         **{
-            f.name: pa.array([getattr(i.prov, f.name) for i in idents], f.type)
+            f.name: arrow.array([getattr(i.prov, f.name) for i in idents], f.type)
             for f in schemas.PROVENANCE_FIELDS
         },
     }
@@ -272,10 +275,10 @@ def components_to_table(rows: Sequence[Components]) -> pa.Table:
     cols["faces"] = list_array([r.faces for r in rows], pa.int32())
     cols["vertex_origin"] = list_array([r.vertex_origin for r in rows], pa.int32())
     cols["face_component"] = list_array([r.face_component for r in rows], pa.int32())
-    cols["component_watertight"] = pa.array(
+    cols["component_watertight"] = arrow.array(
         [np.asarray(r.component_watertight, dtype=bool) for r in rows], pa.list_(pa.bool_())
     )
-    cols["n_merged_vertices"] = pa.array([r.n_merged_vertices for r in rows], pa.int64())
+    cols["n_merged_vertices"] = arrow.array([r.n_merged_vertices for r in rows], pa.int64())
     cols.update(_stats_columns(rows, s))
     return _table(cols, s)
 
@@ -313,7 +316,7 @@ def cards_to_table(rows: Sequence[Cards]) -> pa.Table:
     cols["card_k"] = list_array([r.card_k for r in rows], pa.int8())
     for name in ("points", "axis_a", "axis_b"):
         cols[name] = list_array([getattr(r, name) for r in rows], pa.float64())
-    cols["standardized"] = pa.array([r.standardized for r in rows], pa.bool_())
+    cols["standardized"] = arrow.array([r.standardized for r in rows], pa.bool_())
     cols.update(_stats_columns(rows, s))
     return _table(cols, s)
 
@@ -345,11 +348,11 @@ def hairstyles_to_table(
     s = schema
     idents = [r.ident for r in rows]
     cols = _identity_columns(idents, s)
-    cols["split"] = pa.array([r.split for r in rows], pa.string())
-    cols["n_cards"] = pa.array([len(r.card_length) for r in rows], pa.int32())
-    cols["n_points"] = pa.array([len(r.points) for r in rows], pa.int32())
+    cols["split"] = arrow.array([r.split for r in rows], pa.string())
+    cols["n_cards"] = arrow.array([len(r.card_length) for r in rows], pa.int32())
+    cols["n_points"] = arrow.array([len(r.points) for r in rows], pa.int32())
     cols["card_length"] = list_array([r.card_length for r in rows], pa.int32())
-    cols["card_shape"] = pa.array([list(r.card_shape) for r in rows], pa.list_(pa.string()))
+    cols["card_shape"] = arrow.array([list(r.card_shape) for r in rows], pa.list_(pa.string()))
     cols["apex_side"] = list_array([r.apex_side for r in rows], pa.int8())
     for axis, name in enumerate("xyz"):
         cols[name] = list_array([r.points[:, axis] for r in rows], pa.float32())

@@ -26,6 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from pipeline import arrow
 from pipeline.claims import Claims
 from pipeline.executor import Isolation, map_tasks
 from pipeline.io import input_files, read_report, reset_dir, write_report, write_table
@@ -176,7 +177,7 @@ def stage_part(task: PartTask) -> list[dict]:
     spec = task.spec
     table = schemas.read_table(task.src, spec.in_schema)
     if task.rows is not None:
-        table = table.take(pa.array(task.rows, pa.int64()))
+        table = table.take(arrow.array(task.rows, pa.int64()))
     section = spec.params_of(task.params)
     kept, rows = _kept_and_rejected([spec.fn(r, section) for r in spec.read(table)])
     write_table(spec.write(kept), task.out)
@@ -280,7 +281,7 @@ def drop_sources(task: DropTask) -> None:
     import pyarrow.compute as pc  # 40 ms of every worker's start-up, for a rare rewrite
 
     table = schemas.read_table(task.part, task.schema)
-    sources = pa.array(list(task.sources), pa.string())
+    sources = arrow.array(list(task.sources), pa.string())
     keep = pc.invert(pc.is_in(table.column("source"), sources))
     write_table(table.filter(keep).combine_chunks(), task.part)
 

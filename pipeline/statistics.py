@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 import schemas
+from pipeline import arrow
 from pipeline.io import atomic_path
 from pipeline.layout import shard_files
 from pipeline.render import save_figure
@@ -46,14 +47,14 @@ def collect(shard_dir: str | Path) -> dict[str, np.ndarray]:
             )
             splits.update(t.column("split").to_pylist())
             lengths = t.column("card_length").combine_chunks()
-            cl = lengths.values.to_numpy()
-            per_row = np.diff(lengths.offsets.to_numpy())
+            cl = arrow.to_numpy(lengths.values)
+            per_row = np.diff(arrow.list_offsets(lengths))
             acc["cards"].append(per_row)
             acc["card_points"].append(cl)
-            vals = {a: t.column(a).combine_chunks().values.to_numpy() for a in POINT_ATTRS}
+            vals = {a: arrow.to_numpy(t.column(a).combine_chunks().values) for a in POINT_ATTRS}
             for a in POINT_ATTRS:
                 acc[a].append(vals[a])
-            pts_off = t.column("x").combine_chunks().offsets.to_numpy()
+            pts_off = arrow.list_offsets(t.column("x").combine_chunks())
             acc["points"].append(np.diff(pts_off))
             # arc length of each card, then the longest card of each hairstyle
             xyz = np.stack([vals["x"], vals["y"], vals["z"]], 1).astype(np.float64)

@@ -15,6 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from pipeline import arrow
 from pipeline import records as rec
 from pipeline.cards import build_mesh
 from pipeline.executor import map_tasks, task_stream
@@ -56,8 +57,8 @@ def _cloud_table(rows: list[rec.Hairstyle], p: PointcloudsParams) -> pa.Table:
     clouds = [hairstyle_pointcloud(h, p) for h in rows]
     return pa.Table.from_arrays(
         [
-            pa.array([h.ident.hairstyle_id for h in rows], pa.string()),
-            pa.array([h.split for h in rows], pa.string()),
+            arrow.array([h.ident.hairstyle_id for h in rows], pa.string()),
+            arrow.array([h.split for h in rows], pa.string()),
             rec.list_array([c[0] for c in clouds], pa.float32()),
             rec.list_array([c[1] for c in clouds], pa.float32()),
         ],

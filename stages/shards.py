@@ -26,6 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from pipeline import arrow
 from pipeline import records as rec
 from pipeline.dataset_card import write_card
 from pipeline.io import atomic_path, parquet_options, read_report, write_json, write_report
@@ -56,10 +57,10 @@ HASH_COLUMNS = ["x", "y", "z", "width", "thickness"]
 def table_hashes(table: pa.Table, quantum: float) -> list[str]:
     """The geometry hash (:func:`_hash_rows`) of every row of a hairstyle table."""
     cols = [table.column(c).combine_chunks() for c in HASH_COLUMNS]
-    offsets = cols[0].offsets.to_numpy()
-    values = np.stack([c.values.to_numpy().astype(np.float64) for c in cols], axis=1)  # (p, 5)
+    offsets = arrow.list_offsets(cols[0])
+    values = np.stack([arrow.to_numpy(c.values).astype(np.float64) for c in cols], axis=1)  # (p, 5)
     lens = table.column("card_length").combine_chunks()
-    loff, lval = lens.offsets.to_numpy(), lens.values.to_numpy()
+    loff, lval = arrow.list_offsets(lens), arrow.to_numpy(lens.values)
     return [
         _hash_rows(lval[loff[i] : loff[i + 1]], values[offsets[i] : offsets[i + 1]], quantum)
         for i in range(table.num_rows)
@@ -168,8 +169,6 @@ def build_shards(
 
     ``on_group`` gets each shard row group as it is written (:class:`ShardWriter`).
     """
-    import pyarrow.compute as pc  # here only: the workers import this module, never use it
-
     p = params.shards
     param_dir, out_dir = Path(param_dir), Path(out_dir)
     parts = stage_parts(param_dir)
@@ -251,12 +250,12 @@ def build_shards(
         if not kept_rows:
             continue
         order = sorted(range(len(kept_rows)), key=lambda i: rank[(pi, kept_rows[i])])
-        rows = table.take(pa.array([kept_rows[i] for i in order], pa.int64()))
-        split_col = pa.array([kept_splits[i] for i in order], pa.string())
-        rows = rows.append_column("split", split_col)
+        rows = table.take(arrow.array([kept_rows[i] for i in order], pa.int64()))
+        row_split = np.array([kept_splits[i] for i in order], dtype=object)
+        rows = rows.append_column("split", arrow.array(list(row_split), pa.string()))
         rows = rows.select(schemas.HAIRSTYLE_SCHEMA.names).cast(schemas.HAIRSTYLE_SCHEMA)
         for s, w in writers.items():
-            w.write(rows.filter(pc.equal(split_col, s)))
+            w.write(rows.filter(arrow.array(row_split == s, pa.bool_())))
     shard_paths = [path for w in writers.values() for path in w.close()]
     write_report(report, out_dir)
     metrics = summarize(report, n_shards=len(shard_paths), n_points=n_points, split_counts=counts)
