@@ -20,7 +20,7 @@ CASES = [
     ([7, 0, 3], pa.int32()),
     ([1, -2], pa.int8()),
     ([], pa.int32()),
-    ([0.5, None, float("nan"), -0.0, 3], pa.float64()),
+    ([0.5, None, -0.0, 3], pa.float64()),
     ([0.1, 2.5e-8], pa.float32()),
     ([True, False, None, True, True, False, False, True, True], pa.bool_()),
     (["a", "", None, "héllo", "毛"], pa.string()),
@@ -39,12 +39,14 @@ def test_arrays_equal_pyarrows_own(values, type_):
     theirs = pa.array(values, type_)
     assert ours.type == theirs.type
     assert ours.null_count == theirs.null_count
-    assert ours.to_pylist() == theirs.to_pylist() or type_ == pa.float64()  # nan != nan
-    assert ours.equals(theirs) or type_ == pa.float64()
-    if type_ == pa.float64():
-        np.testing.assert_array_equal(
-            np.asarray(ours.to_pylist(), dtype=float), np.asarray(theirs.to_pylist(), dtype=float)
-        )
+    assert ours.equals(theirs)
+    assert ours.to_pylist() == theirs.to_pylist()
+
+
+def test_nan_and_signed_zero_keep_their_bits():
+    values = np.array([np.nan, -0.0, 0.0, np.inf])
+    back = arrow.to_numpy(arrow.array(values, pa.float64()))
+    assert back.tobytes() == values.tobytes()
 
 
 @pytest.mark.parametrize(
