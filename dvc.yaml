@@ -37,6 +37,7 @@ stages:
     cmd: python -m stages.extract
     deps:
     - pipeline/allocator.py
+    - pipeline/arrow.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/gltf.py
@@ -67,6 +68,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
@@ -89,6 +91,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
@@ -107,6 +110,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
@@ -127,6 +131,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
@@ -150,6 +155,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/io.py
@@ -169,6 +175,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/claims.py
     - pipeline/executor.py
     - pipeline/frames.py
@@ -190,6 +197,7 @@ stages:
     cmd: python -m stages.shards
     deps:
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/dataset_card.py
     - pipeline/io.py
     - pipeline/layout.py
@@ -235,6 +243,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/cards.py
     - pipeline/executor.py
     - pipeline/frames.py
@@ -257,6 +266,7 @@ stages:
     cmd: python -m stages.stats
     deps:
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/io.py
     - pipeline/layout.py
     - pipeline/params.py
@@ -276,6 +286,7 @@ stages:
     deps:
     - pipeline/allocator.py
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/executor.py
     - pipeline/html_report.py
     - pipeline/io.py
@@ -294,6 +305,7 @@ stages:
     cmd: python -m stages.train
     deps:
     - model/
+    - pipeline/arrow.py
     - pipeline/layout.py
     - pipeline/params.py
     - pipeline/provenance.py
@@ -319,6 +331,7 @@ stages:
     deps:
     - model/
     - pipeline/arrays.py
+    - pipeline/arrow.py
     - pipeline/cards.py
     - pipeline/export.py
     - pipeline/frames.py
