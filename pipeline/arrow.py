@@ -37,16 +37,7 @@ def array(values: Sequence | np.ndarray, type: pa.DataType) -> pa.Array:
     type : a fixed-width number or boolean, a string, or a list of one of these
     """
     if pa.types.is_list(type):
-        lists = [() if v is None else v for v in values]
-        lengths = np.fromiter((len(v) for v in lists), dtype=np.int64, count=len(lists))
-        offsets = np.zeros(len(lists) + 1, dtype=np.int32)
-        np.cumsum(lengths, out=offsets[1:])
-        flat = [x for v in lists for x in v]
-        validity, nulls = _validity(values)
-        child = array(flat, type.value_type)
-        return pa.ListArray.from_buffers(
-            type, len(lists), [validity, pa.py_buffer(offsets)], null_count=nulls, children=[child]
-        )
+        return _list_array(values, type)
     if pa.types.is_string(type):
         validity, nulls = _validity(values)
         encoded = [b"" if v is None else v.encode() for v in values]
@@ -80,11 +71,30 @@ def array(values: Sequence | np.ndarray, type: pa.DataType) -> pa.Array:
     )
 
 
+def _list_array(values: Sequence, type: pa.ListType) -> pa.ListArray:
+    """One list per row of ``values``: a sequence, or a numpy array (flattened); None is a
+    null list. The values of all rows go in one concatenation (numpy) or one list."""
+    validity, nulls = _validity(values)
+    rows = [() if v is None else v for v in values]
+    lengths = [v.size if isinstance(v, np.ndarray) else len(v) for v in rows]
+    offsets = np.zeros(len(rows) + 1, dtype=np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    value_type = type.value_type
+    if pa.types.is_string(value_type):
+        flat = [x for v in rows for x in v]
+    else:
+        dtype = bool if pa.types.is_boolean(value_type) else value_type.to_pandas_dtype()
+        parts = [np.asarray(v).ravel() for v in rows]
+        flat = np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype)
+    child = array(flat, value_type)
+    return pa.ListArray.from_buffers(
+        type, len(rows), [validity, pa.py_buffer(offsets)], null_count=nulls, children=[child]
+    )
+
+
 def to_numpy(arr: pa.Array) -> np.ndarray:
     """The values of a fixed-width or boolean array with no nulls as numpy (a view of the
     Arrow buffer where the type allows), as ``arr.to_numpy(zero_copy_only=False)``."""
-    if isinstance(arr, pa.ChunkedArray):
-        arr = arr.combine_chunks()
     if arr.null_count:
         raise ValueError(f"{arr.type} array with {arr.null_count} nulls: no numpy view")
     data = arr.buffers()[1]

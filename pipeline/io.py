@@ -12,6 +12,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
+from pipeline import arrow
 from pipeline.layout import report_path
 
 INPUT_SUFFIXES = (".vrm", ".glb", ".gltf")
@@ -90,8 +91,6 @@ def reset_dir(path: str | Path) -> Path:
 
 def report_table(rows: Sequence[dict]) -> pa.Table:
     """Report rows (dicts; a missing key is null) as ``REPORT_SCHEMA``."""
-    from pipeline import arrow
-
     rows = list(rows)
     s = schemas.REPORT_SCHEMA
     columns = [arrow.array([r.get(f.name) for r in rows], f.type) for f in s]

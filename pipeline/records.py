@@ -157,15 +157,8 @@ def rejected_row(rej: Rejected) -> dict:
 
 
 def list_array(arrays: Sequence[np.ndarray], value_type: pa.DataType) -> pa.Array:
-    """One Arrow list per array (flattened), built from offsets and one concatenation."""
-    flat = [np.asarray(a).ravel() for a in arrays]
-    lengths = np.array([len(a) for a in flat], dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
-    np_type = value_type.to_pandas_dtype()
-    values = np.concatenate(flat).astype(np_type) if flat else np.zeros(0, np_type)
-    return pa.ListArray.from_arrays(
-        arrow.array(offsets, pa.int32()), arrow.array(values, value_type)
-    )
+    """One Arrow list per array (flattened)."""
+    return arrow.array(arrays, pa.list_(value_type))
 
 
 def list_values(column: pa.ChunkedArray | pa.Array) -> Iterator[np.ndarray]:
@@ -275,9 +268,7 @@ def components_to_table(rows: Sequence[Components]) -> pa.Table:
     cols["faces"] = list_array([r.faces for r in rows], pa.int32())
     cols["vertex_origin"] = list_array([r.vertex_origin for r in rows], pa.int32())
     cols["face_component"] = list_array([r.face_component for r in rows], pa.int32())
-    cols["component_watertight"] = arrow.array(
-        [np.asarray(r.component_watertight, dtype=bool) for r in rows], pa.list_(pa.bool_())
-    )
+    cols["component_watertight"] = list_array([r.component_watertight for r in rows], pa.bool_())
     cols["n_merged_vertices"] = arrow.array([r.n_merged_vertices for r in rows], pa.int64())
     cols.update(_stats_columns(rows, s))
     return _table(cols, s)

@@ -251,11 +251,11 @@ def build_shards(
             continue
         order = sorted(range(len(kept_rows)), key=lambda i: rank[(pi, kept_rows[i])])
         rows = table.take(arrow.array([kept_rows[i] for i in order], pa.int64()))
-        row_split = np.array([kept_splits[i] for i in order], dtype=object)
-        rows = rows.append_column("split", arrow.array(list(row_split), pa.string()))
+        row_split = [kept_splits[i] for i in order]
+        rows = rows.append_column("split", arrow.array(row_split, pa.string()))
         rows = rows.select(schemas.HAIRSTYLE_SCHEMA.names).cast(schemas.HAIRSTYLE_SCHEMA)
         for s, w in writers.items():
-            w.write(rows.filter(arrow.array(row_split == s, pa.bool_())))
+            w.write(rows.filter(arrow.array(np.array(row_split) == s, pa.bool_())))
     shard_paths = [path for w in writers.values() for path in w.close()]
     write_report(report, out_dir)
     metrics = summarize(report, n_shards=len(shard_paths), n_points=n_points, split_counts=counts)

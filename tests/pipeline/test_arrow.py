@@ -85,16 +85,16 @@ def test_values_a_type_cannot_hold_are_refused():
 
 
 REPO = Path(__file__).resolve().parents[2]
-REAL_VIT = REPO.parent / "shared" / "real-vroid" / "hair_Vita.vrm"
+REAL_VITA = REPO.parent / "shared" / "real-vroid" / "hair_Vita.vrm"
 
 
 def test_a_build_never_imports_pandas(tmp_path):
     """pyarrow's pa.array and to_numpy import pandas (0.3-0.4 s) on their first call in a
     process: an in-process build, its report and its card, must not call them."""
-    if not REAL_VIT.exists():
+    if not REAL_VITA.exists():
         pytest.skip("../shared is absent (a user's clone)")
     (tmp_path / "in").mkdir()
-    shutil.copy(REAL_VIT, tmp_path / "in" / REAL_VIT.name)
+    shutil.copy(REAL_VITA, tmp_path / "in" / REAL_VITA.name)
     code = (
         "import json, sys\n"
         "from pipeline.cli import main\n"
