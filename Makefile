@@ -25,7 +25,12 @@ chromium:
 	@command -v chromium >/dev/null || \
 	  (apt-get update -qq && apt-get install -y -qq chromium)
 
+# The project's own bytecode, written once: pip compiles the packages it installs, but not
+# an editable project, and where PYTHONDONTWRITEBYTECODE is set (as on this machine kind)
+# every process (each DVC stage, Dask worker and test subprocess) compiled ~40 modules again,
+# 0.13-0.16 s of its start (python -m benchmarks.startup). Only changed files are rewritten.
 install: libusb $(STAMP)
+	$(PY) -m compileall -q -j 0 pipeline stages schemas model benchmarks >/dev/null
 
 repro: install
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/dvc repro
