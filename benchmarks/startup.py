@@ -8,6 +8,12 @@ absent) ``--launches`` times. An audit hook, installed through a ``sitecustomize
 child's ``PYTHONPATH``, notes when the input file is first opened and which heavy
 packages are imported by then. Prints each launch, then the medians: time to the first
 read (issue 12's target: 0.5 s) and to the end of the 1-file build.
+
+The baseline, launched as often and alternated with the builds (this kind of machine's
+speed swings between minutes): a process that only imports the libraries the first
+file's chain runs on (:data:`FLOOR_IMPORTS`: numpy, scipy's graphs and banded solver,
+pyarrow's Parquet) and exits, and a bare interpreter. What the first read takes beyond
+that floor is the project's own part of the start-up.
 """
 
 from __future__ import annotations
@@ -27,6 +33,11 @@ from benchmarks.common import REAL_VROID, corpus, parser
 
 HEAVY = ("torch", "open3d", "matplotlib", "dask", "distributed", "pandas", "scipy", "trimesh")
 
+#: what the stages of the first file import from other packages (extract -> parameterize:
+#: numpy; merge, split and units: scipy's sparse graphs; parameterize: scipy.linalg's
+#: banded solver; the part written: pyarrow's Parquet)
+FLOOR_IMPORTS = "import numpy, scipy.sparse.csgraph, scipy.linalg, pyarrow.parquet"
+
 HOOK = """
 import json, os, sys, time
 _T0 = float(os.environ["ANIMEHAIR_T0"])
@@ -38,6 +49,15 @@ def _hook(event, args):
         sys.stderr.write(f"\\nFIRSTREAD {time.time() - _T0:.4f} {json.dumps(heavy)}\\n")
 sys.addaudithook(_hook)
 """
+
+
+def _imported(imports: str) -> float:
+    """Seconds from launching a Python that runs ``imports`` to the end of them (not to
+    its exit: tearing the modules down is no part of a start-up)."""
+    t0 = time.time()
+    code = f"{imports}\nimport time\nprint(repr(time.time()))"
+    run = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return float(run.stdout.split()[-1]) - t0
 
 
 def main() -> None:
@@ -55,7 +75,7 @@ def main() -> None:
         (work / "hook").mkdir()
         (work / "hook" / "sitecustomize.py").write_text(HOOK)
         exe = Path(sys.executable).with_name("animehair")
-        first, total = [], []
+        first, total, floor, bare = [], [], [], []
         for i in range(args.launches):
             env = dict(
                 os.environ,
@@ -87,14 +107,24 @@ def main() -> None:
                     f"launch {i} failed (exit {run.returncode}):\n{run.stderr[-2000:]}"
                 )
             first.append(float(hit.group(1)))
+            floor.append(_imported(FLOOR_IMPORTS))
+            bare.append(_imported(""))
             print(
                 f"launch {i}: first read {first[-1]:.3f} s, done {total[-1]:.3f} s; "
                 f"imported by then: {', '.join(json.loads(hit.group(2))) or 'none of ' + str(HEAVY)}"
+                f"; the libraries alone {floor[-1]:.3f} s, a bare interpreter {bare[-1]:.3f} s"
             )
+        med_first, med_floor = statistics.median(first), statistics.median(floor)
         print(
-            f"median of {args.launches}: first read {statistics.median(first):.3f} s "
+            f"median of {args.launches}: first read {med_first:.3f} s "
             f"(range {min(first):.3f}-{max(first):.3f}; target 0.5 s), "
             f"1-file build {statistics.median(total):.3f} s"
+        )
+        print(
+            f"  baseline, the same launches: the libraries alone ({FLOOR_IMPORTS}) "
+            f"{med_floor:.3f} s, a bare interpreter {statistics.median(bare):.3f} s; "
+            f"the first read comes {med_first - med_floor:+.3f} s after the libraries' "
+            f"floor ({med_first / med_floor:.2f}x it)"
         )
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -1,5 +1,6 @@
-"""The start-up benchmark runs, and an in-process build reads its file before importing
-torch, open3d, matplotlib or dask (issue 12: import lazily what a command doesn't use)."""
+"""The start-up benchmark runs, with its in-run baseline (the libraries' imports alone), and
+an in-process build reads its file before importing torch, open3d, matplotlib or dask
+(issue 12: import lazily what a command doesn't use)."""
 
 from __future__ import annotations
 
@@ -30,3 +31,12 @@ def test_first_read_comes_before_the_heavy_imports():
     for heavy in ("torch", "open3d", "matplotlib", "dask", "distributed"):
         assert heavy not in imported.split(", "), imported
     assert "median of 1: first read" in run.stdout
+    # the in-run baseline: the same launch count of the libraries' imports alone, timed to
+    # their end, and of a bare interpreter, which cannot take longer than those imports
+    floor = re.search(
+        r"launch 0: .*; the libraries alone ([0-9.]+) s, a bare interpreter ([0-9.]+) s",
+        run.stdout,
+    )
+    assert floor, run.stdout
+    assert 0 < float(floor.group(2)) < float(floor.group(1))
+    assert "the first read comes" in run.stdout and "after the libraries' floor" in run.stdout

@@ -113,6 +113,7 @@ def test_checkpoint_round_trip(tmp_path):
     assert step == 7 and cfg2 == cfg
     assert checkpoint.read_metadata(path)["tokenizer"]
 
+
 def test_the_same_weights_give_the_same_checkpoint_bytes(tmp_path):
     """safetensors writes its metadata in a hash map's order, new at every call: without
     the sorted header, DVC saw a new model after every retraining of the same weights."""
@@ -134,7 +135,6 @@ def test_the_same_weights_give_the_same_checkpoint_bytes(tmp_path):
     for name, tensor in model.state_dict().items():
         assert torch.equal(tensor, again.state_dict()[name]), name
     assert (cfg2, step) == (cfg, 7)
-
 
 
 def test_paper_config_size():
