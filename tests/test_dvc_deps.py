@@ -80,3 +80,28 @@ def test_every_stage_section_key_is_tracked():
             continue
         want = {f"{name}.{k}" for k in params[name] if k not in ("out", "metrics", "live")}
         assert want <= set(stage.get("params", [])), (name, sorted(want - set(stage["params"])))
+
+
+def test_bytecode_is_no_part_of_a_folder_dep():
+    """Python writes __pycache__/*.pyc beside the sources it imports (make install
+    compiles them; so does any import where PYTHONDONTWRITEBYTECODE is unset). Hashed
+    into a folder dep, they would change that dep's hash on every machine and Python:
+    a fresh clone would retrain the model on its first ``dvc repro``."""
+    import importlib.util
+
+    from dvc.repo import Repo
+
+    dvc = yaml.safe_load((REPO / "dvc.yaml").read_text())
+    folders = sorted(
+        {d for s in dvc["stages"].values() for d in s.get("deps", []) if d.endswith("/")}
+    )
+    assert "model/" in folders
+    repo = Repo(str(REPO))
+    try:
+        for folder in folders:
+            for source in sorted((REPO / folder).rglob("*.py")):
+                pyc = importlib.util.cache_from_source(str(source))
+                assert repo.dvcignore.is_ignored(repo.fs, pyc), pyc
+                assert not repo.dvcignore.is_ignored(repo.fs, str(source)), source
+    finally:
+        repo.close()
