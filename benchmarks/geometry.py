@@ -20,6 +20,7 @@ machine's speed swings between minutes, and the check says how fast it was.
 
 from __future__ import annotations
 
+import resource
 import statistics
 import time
 
@@ -53,15 +54,29 @@ def run_once(files, p: Params) -> dict[str, float]:
     return times
 
 
+def _counted_pass(files, p: Params) -> tuple[dict[str, float], int, float]:
+    """One :func:`run_once` pass, with the page faults and kernel seconds it cost."""
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
+    times = run_once(files, p)
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    return times, r1.ru_minflt - r0.ru_minflt, r1.ru_stime - r0.ru_stime
+
+
 def table(label: str, files, p: Params, runs: int) -> float:
-    passes = [run_once(files, p) for _ in range(runs + 1)][1:]  # the first warms caches
+    passes = [_counted_pass(files, p) for _ in range(runs + 1)][1:]  # the first warms caches
     n = len(files)
-    med = {k: statistics.median(r[k] for r in passes) for k in passes[0]}
-    total = statistics.median(sum(r.values()) for r in passes)
+    times = [t for t, _, _ in passes]
+    med = {k: statistics.median(r[k] for r in times) for k in times[0]}
+    total = statistics.median(sum(r.values()) for r in times)
     print(f"\n{label}: {n} files, median of {runs} runs, ms per hairstyle on one core")
     for k, v in med.items():
         print(f"  {k:<13}{1000 * v / n:8.2f} ms  {100 * v / total:5.1f}%")
     print(f"  {'total':<13}{1000 * total / n:8.2f} ms  -> {n / total:.0f} hairstyles/s/core")
+    # what the allocator settings change, in counts that do not swing with the machine's
+    # speed from one minute to the next (the milliseconds above do)
+    faults = statistics.median(f for _, f, _ in passes) / n
+    kernel = statistics.median(k for _, _, k in passes) / n
+    print(f"  page faults {faults:.0f} per hairstyle, kernel time {1000 * kernel:.2f} ms")
     return total / n
 
 
