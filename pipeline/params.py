@@ -24,6 +24,10 @@ DEFAULT_PARAMS = Path("params.yaml")
 PROJECT_PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 #: keys that name where an artifact goes, not what it holds (outside the params hash)
 PATH_KEYS = ("out", "metrics", "live")
+#: libyaml's parser under PyYAML's safe constructors where PyYAML was built with it: the
+#: same values, 0.6 ms for params.yaml where the pure-Python parser takes 5.7 ms, and every
+#: command reads it twice (the project's file, then the user's)
+YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 @dataclass(frozen=True)
@@ -258,7 +262,7 @@ DATA_SECTIONS = (
 
 
 def _read(path: Path) -> dict:
-    raw = yaml.safe_load(path.read_text()) if path.exists() else None
+    raw = yaml.load(path.read_text(), Loader=YAML_LOADER) if path.exists() else None
     if raw is not None and not isinstance(raw, dict):
         raise ValueError(f"{path}: a params file is a mapping of sections")
     return raw or {}
