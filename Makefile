@@ -27,8 +27,9 @@ chromium:
 
 # The project's own bytecode, written once: pip compiles the packages it installs, but not
 # an editable project, and where PYTHONDONTWRITEBYTECODE is set (as on this machine kind)
-# every process (each DVC stage, Dask worker and test subprocess) compiled ~40 modules again,
-# 0.13-0.16 s of its start (python -m benchmarks.startup). Only changed files are rewritten.
+# every process (each DVC stage, Dask worker and test subprocess) compiled ~40 modules again
+# (compiling the 50 files of pipeline, stages and schemas took 94-142 ms). Only changed files
+# are rewritten.
 install: libusb $(STAMP)
 	$(PY) -m compileall -q -j 0 pipeline stages schemas model benchmarks >/dev/null
 

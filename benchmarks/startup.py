@@ -12,8 +12,9 @@ read (issue 12's target: 0.5 s) and to the end of the 1-file build.
 The baseline, launched as often and alternated with the builds (this kind of machine's
 speed swings between minutes): a process that only imports the libraries the first
 file's chain runs on (:data:`FLOOR_IMPORTS`: numpy, scipy's graphs and banded solver,
-pyarrow's Parquet) and exits, and a bare interpreter. What the first read takes beyond
-that floor is the project's own part of the start-up.
+pyarrow's Parquet), and a bare interpreter, each timed from launch to the end of its
+imports. What the first read takes beyond that floor is the project's own part of the
+start-up.
 """
 
 from __future__ import annotations
