@@ -27,11 +27,10 @@ chromium:
 
 # The project's own bytecode, written once: pip compiles the packages it installs, but not
 # an editable project, and where PYTHONDONTWRITEBYTECODE is set (as on this machine kind)
-# every process (each DVC stage, Dask worker and test subprocess) compiled ~40 modules again
-# (compiling the 50 files of pipeline, stages and schemas took 94-142 ms). Only changed files
-# are rewritten.
+# every process (each DVC stage, Dask worker and test subprocess) compiled them again.
+# Only changed files are rewritten.
 install: libusb $(STAMP)
-	$(PY) -m compileall -q -j 0 pipeline stages schemas model benchmarks >/dev/null
+	$(PY) -m compileall -q -j 0 animehair pipeline stages schemas model benchmarks >/dev/null
 
 repro: install
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/dvc repro

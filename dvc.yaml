@@ -4,16 +4,15 @@ stages:
   synthesize:
     cmd: python -m stages.synthesize
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/cards.py
-    - pipeline/executor.py
-    - pipeline/frames.py
-    - pipeline/glb.py
-    - pipeline/gltf.py
-    - pipeline/libm.py
-    - pipeline/params.py
-    - pipeline/shapes.py
+    - pipeline/geometry/arrays.py
+    - pipeline/geometry/cards.py
+    - pipeline/run/executor.py
+    - pipeline/geometry/frames.py
+    - pipeline/formats/glb.py
+    - pipeline/formats/gltf.py
+    - pipeline/geometry/libm.py
+    - pipeline/run/params.py
+    - pipeline/geometry/shapes.py
     - schemas/__init__.py
     - stages/synthesize/
     params:
@@ -36,17 +35,16 @@ stages:
   extract:
     cmd: python -m stages.extract
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrow.py
-    - pipeline/claims.py
-    - pipeline/executor.py
-    - pipeline/gltf.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/runner.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/claims.py
+    - pipeline/run/executor.py
+    - pipeline/formats/gltf.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/extract.py
     - ${input.dir}
@@ -66,17 +64,16 @@ stages:
   merge:
     cmd: python -m stages.merge
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/claims.py
-    - pipeline/executor.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/runner.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/claims.py
+    - pipeline/run/executor.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/merge.py
     - ${extract.out}
@@ -89,17 +86,16 @@ stages:
   split:
     cmd: python -m stages.split
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/claims.py
-    - pipeline/executor.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/runner.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/claims.py
+    - pipeline/run/executor.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/split.py
     - ${merge.out}
@@ -108,17 +104,16 @@ stages:
   units:
     cmd: python -m stages.units
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/claims.py
-    - pipeline/executor.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/runner.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/claims.py
+    - pipeline/run/executor.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/units.py
     - ${split.out}
@@ -129,18 +124,17 @@ stages:
   gates:
     cmd: python -m stages.gates
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/claims.py
-    - pipeline/executor.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/runner.py
-    - pipeline/shapes.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/claims.py
+    - pipeline/run/executor.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/run/runner.py
+    - pipeline/geometry/shapes.py
     - schemas/__init__.py
     - stages/gates.py
     - ${units.out}
@@ -153,18 +147,17 @@ stages:
   standardize:
     cmd: python -m stages.standardize
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/claims.py
-    - pipeline/executor.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/runner.py
-    - pipeline/shapes.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/claims.py
+    - pipeline/run/executor.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/run/runner.py
+    - pipeline/geometry/shapes.py
     - schemas/__init__.py
     - stages/standardize.py
     - ${gates.out}
@@ -173,19 +166,18 @@ stages:
   parameterize:
     cmd: python -m stages.parameterize
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/claims.py
-    - pipeline/executor.py
-    - pipeline/frames.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/runner.py
-    - pipeline/shapes.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/claims.py
+    - pipeline/run/executor.py
+    - pipeline/geometry/frames.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/run/runner.py
+    - pipeline/geometry/shapes.py
     - schemas/__init__.py
     - stages/parameterize.py
     - ${standardize.out}
@@ -196,16 +188,16 @@ stages:
   shards:
     cmd: python -m stages.shards
     deps:
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/dataset_card.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/render.py
-    - pipeline/statistics.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/dataset/dataset_card.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/dataset/render.py
+    - pipeline/dataset/statistics.py
     - schemas/__init__.py
     - stages/shards.py
     - ${parameterize.out}
@@ -241,19 +233,18 @@ stages:
   pointclouds:
     cmd: python -m stages.pointclouds
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/cards.py
-    - pipeline/executor.py
-    - pipeline/frames.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/libm.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/surface.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/geometry/cards.py
+    - pipeline/run/executor.py
+    - pipeline/geometry/frames.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/geometry/libm.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/geometry/surface.py
     - schemas/__init__.py
     - stages/pointclouds.py
     - ${shards.out}
@@ -265,13 +256,13 @@ stages:
   stats:
     cmd: python -m stages.stats
     deps:
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/render.py
-    - pipeline/statistics.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/dataset/render.py
+    - pipeline/dataset/statistics.py
     - schemas/__init__.py
     - stages/stats.py
     - ${shards.out}
@@ -284,18 +275,17 @@ stages:
   report:
     cmd: python -m stages.report
     deps:
-    - pipeline/allocator.py
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/executor.py
-    - pipeline/html_report.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
-    - pipeline/render.py
-    - pipeline/statistics.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/executor.py
+    - pipeline/dataset/html_report.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
+    - pipeline/dataset/render.py
+    - pipeline/dataset/statistics.py
     - schemas/__init__.py
     - stages/report.py
     - ${shards.out}
@@ -305,11 +295,11 @@ stages:
     cmd: python -m stages.train
     deps:
     - model/
-    - pipeline/arrow.py
-    - pipeline/layout.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/records.py
+    - pipeline/dataset/arrow.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/records.py
     - schemas/__init__.py
     - stages/train.py
     - ${shards.out}
@@ -330,21 +320,21 @@ stages:
     cmd: python -m stages.evaluate
     deps:
     - model/
-    - pipeline/arrays.py
-    - pipeline/arrow.py
-    - pipeline/cards.py
-    - pipeline/export.py
-    - pipeline/frames.py
-    - pipeline/io.py
-    - pipeline/layout.py
-    - pipeline/libm.py
-    - pipeline/params.py
-    - pipeline/provenance.py
-    - pipeline/readers.py
-    - pipeline/records.py
-    - pipeline/render.py
-    - pipeline/shapes.py
-    - pipeline/surface.py
+    - pipeline/geometry/arrays.py
+    - pipeline/dataset/arrow.py
+    - pipeline/geometry/cards.py
+    - pipeline/dataset/export.py
+    - pipeline/geometry/frames.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/geometry/libm.py
+    - pipeline/run/params.py
+    - pipeline/formats/provenance.py
+    - pipeline/dataset/readers.py
+    - pipeline/dataset/records.py
+    - pipeline/dataset/render.py
+    - pipeline/geometry/shapes.py
+    - pipeline/geometry/surface.py
     - schemas/__init__.py
     - stages/evaluate.py
     - ${train.out}

@@ -1,5 +1,5 @@
 # One section per stage; flat values. Every default of the project lives here (the
-# dataclasses of pipeline/params.py only declare the keys), and so does every artifact
+# dataclasses of pipeline/run/params.py only declare the keys), and so does every artifact
 # path (dvc.yaml reads them as ${section.key}).
 input:
   dir: data/corpus          # point at a folder of real .vrm/.glb/.gltf files to skip synthesize
@@ -89,7 +89,7 @@ execution:
 
 train:
   out: data/model
-  config: tiny
+  config: cpu_tiny
   max_steps: null           # null: the preset's own (tiny: 300)
   live: dvclive
 

@@ -31,10 +31,10 @@ import statistics
 import time
 from pathlib import Path
 
+from animehair.build import build, warm_worker
 from benchmarks.common import CACHE, REAL_VROID, corpus, parser, print_machine_check, real_copies
-from pipeline.build import build, warm_worker
-from pipeline.executor import shared_cluster
-from pipeline.params import Params, default_params
+from pipeline.run.executor import shared_cluster
+from pipeline.run.params import Params, default_params
 
 #: seconds per hairstyle of the official CHARM preprocessing on the real files
 OFFICIAL_S = 0.85

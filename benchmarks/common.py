@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.params import Params, default_params
+from pipeline.run.params import Params, default_params
 from stages.synthesize import synthesize
 
 REPO = Path(__file__).resolve().parents[1]
@@ -33,7 +33,7 @@ def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
     """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git).
 
     The cache key hashes the generator and the shared modules it builds with (its cards
-    come from ``pipeline.cards``, their normals from ``pipeline.frames``), so a change
+    come from ``pipeline.geometry.cards``, their normals from ``pipeline.geometry.frames``), so a change
     there makes a new corpus too."""
     version = source_version("stages/synthesize", "pipeline", "schemas")
     tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}-{version}"

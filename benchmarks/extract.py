@@ -12,8 +12,8 @@ from __future__ import annotations
 import trimesh
 
 from benchmarks.common import Timer, corpus, parser
-from pipeline.io import input_files
-from pipeline.params import default_params
+from pipeline.run.io import input_files
+from pipeline.run.params import default_params
 from stages.extract import extract_file
 
 

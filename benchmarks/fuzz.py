@@ -145,9 +145,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--only", help="mutate only the real file whose name contains this")
     args = ap.parse_args()
-    from pipeline.build import build
-    from pipeline.executor import dask_client
-    from pipeline.params import default_params
+    from animehair.build import build
+    from pipeline.run.executor import dask_client
+    from pipeline.run.params import default_params
 
     sources = _sources(args.only)
     originals = [p.read_bytes() for p in sources]

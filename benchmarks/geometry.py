@@ -11,9 +11,7 @@ measured on this kind of machine at 0.6-1.3 s per real hair-only file (0.85 s on
 average over the four real files, side by side with this project): the ratio it gives
 is printed too.
 
-The stages run with the allocator settings the executor gives every process that runs
-them (``pipeline.allocator``); the real files are first timed with glibc's defaults, in
-the same run, as the baseline of that setting. A machine check (a fixed numpy / scipy
+A machine check (a fixed numpy / scipy
 workload, ``benchmarks.common.machine_check``) is timed before and after: this kind of
 machine's speed swings between minutes, and the check says how fast it was.
 """
@@ -26,16 +24,15 @@ import time
 
 import numpy as np
 
+from animehair.build import chain
 from benchmarks.common import REAL_VROID, corpus, parser, print_machine_check
-from pipeline.allocator import tune_allocator
-from pipeline.build import chain
-from pipeline.io import input_files
-from pipeline.params import Params, default_params
-from pipeline.records import Rejected
-from pipeline.runner import SourceFile
+from pipeline.dataset.records import Rejected
+from pipeline.run.io import input_files
+from pipeline.run.params import Params, default_params
+from pipeline.run.runner import SourceFile
 from stages.merge import merge_vertices_pymeshlab
 
-#: the official preprocessing, seconds per real hair-only file (issue 12's measurement)
+#: the official preprocessing, seconds per real hair-only file (measured beside this project on this machine kind)
 OFFICIAL_S = 0.85
 
 
@@ -72,8 +69,7 @@ def table(label: str, files, p: Params, runs: int) -> float:
     for k, v in med.items():
         print(f"  {k:<13}{1000 * v / n:8.2f} ms  {100 * v / total:5.1f}%")
     print(f"  {'total':<13}{1000 * total / n:8.2f} ms  -> {n / total:.0f} hairstyles/s/core")
-    # what the allocator settings change, in counts that do not swing with the machine's
-    # speed from one minute to the next (the milliseconds above do)
+    # counts that do not swing with the machine's speed from one minute to the next
     faults = statistics.median(f for _, f, _ in passes) / n
     kernel = statistics.median(k for _, _, k in passes) / n
     print(f"  page faults {faults:.0f} per hairstyle, kernel time {1000 * kernel:.2f} ms")
@@ -146,15 +142,8 @@ def main() -> None:
     p = default_params()
     real = [REAL_VROID / f for f in input_files(REAL_VROID)] if REAL_VROID.exists() else []
     every_card = p.replace(gates={"min_recall": 0.0})  # the recall gate would stop 3 of 4
-    if real:  # before tune_allocator: nothing undoes it
-        default = table("real files, glibc's default allocator", real, every_card, args.runs)
-    tuned = tune_allocator()
     if real:
         per = table("real VRoid files (../shared/real-vroid)", real, every_card, args.runs)
-        print(
-            f"  the allocator settings ({'applied' if tuned else 'not available here'}): "
-            f"{default / per:.2f}x the defaults' speed"
-        )
         baselines(real, every_card)
         print(
             f"  the official preprocessing: {OFFICIAL_S:.2f} s per real file -> "

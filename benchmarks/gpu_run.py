@@ -53,7 +53,7 @@ def step_flops(cfg, data: Path, device: torch.device) -> tuple[float, int]:
     from model.data import ShardDataset, bucketed
     from model.network import HairTransformer
     from model.train import autocast, loss_weights
-    from pipeline.layout import POINTCLOUDS_DIR
+    from pipeline.run.layout import POINTCLOUDS_DIR
 
     model = HairTransformer(cfg.model).to(device)
     ds = ShardDataset.of_model(data, data / POINTCLOUDS_DIR, cfg.model, "train")
@@ -74,20 +74,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=2000, help="characters to synthesize")
     ap.add_argument("--minutes", type=float, default=6.0, help="training wall clock")
-    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--preset", default="gpu_large")
     ap.add_argument("--tests", type=int, default=20)
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: one per core)")
     ap.add_argument("--max-tokens", type=int, default=8192, help="sampling budget per sequence")
     ap.add_argument("--out", default=os.environ.get("OUT", ".bench/gpu-run"))
     args = ap.parse_args()
 
+    from animehair.build import build, reference_surface
     from model.config import load_config
     from model.evaluate import EvalConfig, evaluate
     from model.sample import SampleConfig
     from model.train import train
-    from pipeline.build import build, reference_surface
-    from pipeline.layout import POINTCLOUDS_DIR, model_path
-    from pipeline.params import default_params
+    from pipeline.run.layout import POINTCLOUDS_DIR, model_path
+    from pipeline.run.params import default_params
     from stages.synthesize import synthesize
 
     out = Path(args.out)

@@ -20,8 +20,8 @@ fi
 export PYTHONUNBUFFERED=1
 PY=${PYTHON:-python3}
 if [ "${1:-}" = "--smoke" ]; then
-  exec "$PY" -m benchmarks.gpu_run --n 12 --minutes 0.05 --preset tiny --tests 2 \
+  exec "$PY" -m benchmarks.gpu_run --n 12 --minutes 0.05 --preset cpu_tiny --tests 2 \
     --workers -1 --max-tokens 300 --out "$OUT"
 fi
-exec timeout 590 "$PY" -m benchmarks.gpu_run --n 2000 --minutes 6 --preset paper --tests 20 \
+exec timeout 590 "$PY" -m benchmarks.gpu_run --n 2000 --minutes 6 --preset gpu_large --tests 20 \
   --out "$OUT"

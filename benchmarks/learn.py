@@ -1,6 +1,6 @@
 """Does the model learn the distribution? Train on a generated corpus, judge on test hairstyles.
 
-    python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset tiny]
+    python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset cpu_tiny] [--docs]
     python -m benchmarks.learn --reuse-model [--sample JSON] [--prefix-cards K]   # the last model
 
 Synthesizes ``--n`` characters (not timed, cached under .bench/), builds them on the
@@ -12,9 +12,9 @@ cloud by Chamfer distance, and the representation's own round trip (``floor``). 
 is the unigram cross-entropy: per-attribute level frequencies of the training split,
 scored on the validation split like the model's ``val_ce``.
 
-Writes the contact sheet, the roots seen from above and the training curve (``--docs``,
-default docs/) and prints, as its last line, one JSON object with the figures the README
-quotes. ``val_ce_shuffled`` is the validation CE with every hairstyle given another one's
+Writes the contact sheet, the roots seen from above and the training curve under
+.bench/learn/ (into docs/ with ``--docs``, the pictures docs/benchmarks.md shows) and
+prints, as its last line, one JSON object with the figures docs/benchmarks.md quotes. ``val_ce_shuffled`` is the validation CE with every hairstyle given another one's
 cloud: the gap to ``val_ce`` is what the model takes from its condition.
 
 ``--reuse-model`` skips training and scores the model the last run left in .bench/, or the
@@ -22,8 +22,7 @@ one in ``--model`` (with ``--sample``, under other sampling rules): the same fig
 same weights.
 ``--prefix-cards K`` gives every test hairstyle's first K true cards and lets the model
 generate the rest: how much of the error lies in how a hairstyle starts.
-``--sample '{"best_of": 4}'`` decodes 4 candidates per cloud and keeps the one nearest
-the cloud (``SampleConfig.best_of``); the default stays greedy, which the issue scores.
+``--sample '{"root_temperature": 0.7}'`` overrides sampling rules; the default is greedy.
 
 Then the same model and sampling on the real VRoid hair files of ../shared/real-vroid
 (every valid card kept, each file a test hairstyle, the baselines drawn from the
@@ -43,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from animehair.build import build, reference_surface
 from benchmarks.common import CACHE, REAL_VROID, REPO, corpus, in_process, parser, source_version
 from model import checkpoint
 from model.config import load_config
@@ -51,11 +51,10 @@ from model.evaluate import EvalConfig, evaluate
 from model.sample import SampleConfig
 from model.tokenizer import encode_points
 from model.train import evaluate_loss, train
-from pipeline.build import build, reference_surface
-from pipeline.io import input_files
-from pipeline.layout import POINTCLOUDS_DIR, metrics_path, model_path
-from pipeline.params import default_params
-from pipeline.readers import iter_hairstyles
+from pipeline.dataset.readers import iter_hairstyles
+from pipeline.run.io import input_files
+from pipeline.run.layout import POINTCLOUDS_DIR, metrics_path, model_path
+from pipeline.run.params import default_params
 
 
 def unigram_ce(root: Path, tok) -> float:
@@ -154,10 +153,12 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--tests", type=int, default=20)
-    # tiny, not small: in 30 minutes of these 2 cores tiny makes 2.7x the steps and scored
-    # better on every figure (README, "Does the model learn?")
-    ap.add_argument("--preset", default="tiny")
-    ap.add_argument("--docs", default=str(REPO / "docs"), help="folder for the pictures")
+    # cpu_tiny, not cpu_small: in 30 minutes of these 2 cores it makes more steps and
+    # scored better on every figure (docs/experiments.md)
+    ap.add_argument("--preset", default="cpu_tiny")
+    ap.add_argument(
+        "--docs", action="store_true", help="write the pictures into docs/ (else .bench/learn/)"
+    )
     ap.add_argument("--override", default="{}", help="JSON of config keys to override")
     ap.add_argument(
         "--reuse-model", action="store_true", help="score the last run's model, no training"
@@ -214,7 +215,7 @@ def main() -> None:
     )
     sampled = time.perf_counter() - t1
     real = score_real(ckpt, data, sample)
-    docs = Path(args.docs)
+    docs = REPO / "docs" if args.docs else CACHE / "learn"
     docs.mkdir(parents=True, exist_ok=True)
     shutil.copy(CACHE / "learn-eval" / "contact_sheet.png", docs / "learn_contact_sheet.png")
     shutil.copy(CACHE / "learn-eval" / "roots.png", docs / "learn_roots.png")
@@ -226,7 +227,7 @@ def main() -> None:
     print(
         f"build {built:.0f} s, train {metrics['seconds'] / 60:.1f} min "
         f"({metrics['steps']} steps), sampling + scoring {sampled:.0f} s; "
-        f"failures {ev['failures']}; best_of kept another candidate for {ev['explored_kept']}; "
+        f"failures {ev['failures']}; "
         f"copies cut per hairstyle {ev['copies']}"
     )
     print(

@@ -21,13 +21,13 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from animehair.build import chain, reference_mesh
 from benchmarks.common import REAL_VROID, corpus, parser
-from pipeline.build import chain, reference_mesh
-from pipeline.export import hairstyle_mesh
-from pipeline.io import input_files
-from pipeline.params import Params, default_params
-from pipeline.records import Hairstyle
-from pipeline.runner import SourceFile, apply_chain
+from pipeline.dataset.export import hairstyle_mesh
+from pipeline.dataset.records import Hairstyle
+from pipeline.run.io import input_files
+from pipeline.run.params import Params, default_params
+from pipeline.run.runner import SourceFile, apply_chain
 
 N_SURFACE = 20_000
 
@@ -83,7 +83,7 @@ def summary(label: str, out: dict) -> None:
 
 def render_vita(p: Params, out: str) -> None:
     """Vita as exported (valid cards, merged) beside Vita rebuilt from its control points."""
-    from pipeline.render import render_sheet
+    from pipeline.dataset.render import render_sheet
     from stages.split import face_components
 
     path = REAL_VROID / "hair_Vita.vrm"

@@ -22,7 +22,7 @@ import time
 import torch
 
 from benchmarks.common import parser
-from model.config import paper, tiny
+from model.config import cpu_tiny, gpu_large
 from model.network import HairTransformer
 from model.sample import SampleConfig, generate, quantize_int8
 
@@ -81,7 +81,7 @@ def main() -> None:
     ap.add_argument("--tokens", type=int, default=500)
     args = ap.parse_args()
     torch.manual_seed(0)
-    for name, cfgf in (("tiny", tiny), ("paper", paper)):
+    for name, cfgf in (("cpu_tiny", cpu_tiny), ("gpu_large", gpu_large)):
         cfg = cfgf().model
         model = HairTransformer(cfg).eval()
         # EOS held back so that every run makes the tokens asked for
@@ -99,7 +99,7 @@ def main() -> None:
             f"prefill {prefill:.2f} s); uncached: {uncached:6.1f} tokens/s ({m} tokens); "
             f"cache {cached / uncached:.1f}x"
         )
-        if name == "paper":
+        if name == "gpu_large":
             b8, _, _ = rate(model, base, cfg.condition.n_points, batch=8)
             print(
                 f"       batch of 8, cached: {b8:6.1f} tokens/s in all "
@@ -133,22 +133,22 @@ def main() -> None:
 
 
 def evaluate_seconds(n_tokens: int) -> None:
-    """Seconds per hairstyle of the evaluate stage (tiny model, untrained, greedy)."""
+    """Seconds per hairstyle of the evaluate stage (cpu_tiny model, untrained, greedy)."""
     import json
     import shutil
 
+    from animehair.build import build, reference_surface
     from benchmarks.common import CACHE, corpus, in_process
     from model import checkpoint
     from model.evaluate import METHODS, EvalConfig, evaluate
-    from pipeline.build import build, reference_surface
-    from pipeline.params import default_params
+    from pipeline.run.params import default_params
 
     params = in_process(default_params()).replace(shards={"test_size": 3, "val_size": 2})
     out = CACHE / "sample-bench-build"
     shutil.rmtree(out, ignore_errors=True)
     build(corpus(30), out, params)
     ckpt = checkpoint.save(
-        CACHE / "tiny-untrained.safetensors", HairTransformer(tiny().model), tiny(), step=0
+        CACHE / "tiny-untrained.safetensors", HairTransformer(cpu_tiny().model), cpu_tiny(), step=0
     )
     cfg = EvalConfig(3, "test", 0, SampleConfig(temperature=0.0, max_tokens=n_tokens))
     t0 = time.perf_counter()
@@ -162,7 +162,7 @@ def evaluate_seconds(n_tokens: int) -> None:
     )
     total = (time.perf_counter() - t0) / max(m["hairstyles"], 1)
     print(
-        f"evaluate (tiny, untrained, {n_tokens} tokens max): {total:.2f} s per hairstyle in all, "
+        f"evaluate (cpu_tiny, untrained, {n_tokens} tokens max): {total:.2f} s per hairstyle in all, "
         f"{m['seconds_per_hairstyle']:.2f} s of it generating {m['tokens']['mean']:.0f} tokens; "
         f"median Chamfer: {json.dumps({k: m[k]['chamfer'] and round(m[k]['chamfer']['median'], 4) for k in METHODS})}"
     )

@@ -2,7 +2,7 @@
 
     python -m benchmarks.train [--quick]
 
-- tiny and paper configs, ``scaled_dot_product_attention`` against a plain
+- cpu_tiny and gpu_large configs, ``scaled_dot_product_attention`` against a plain
   matmul-softmax attention in the same run (same weights, same batch);
 - the paper config at 8,192 tokens, batch 1, in fp32 and in bf16 autocast (AMX on
   CPUs that have it). The condition tokens are computed once per sample per step by the
@@ -22,7 +22,7 @@ import torch
 
 from benchmarks.common import parser
 from model import condition
-from model.config import paper, tiny
+from model.config import cpu_tiny, gpu_large
 from model.data import Sample, collate
 from model.network import HairTransformer, LossWeights, parameter_count
 from model.tokenizer import build_sequence
@@ -90,11 +90,14 @@ def rss_gib() -> float:
 
 def main() -> None:
     ap = parser(__doc__)
-    ap.add_argument("--quick", action="store_true", help="skip the 8,192-token paper runs")
+    ap.add_argument("--quick", action="store_true", help="skip the 8,192-token gpu_large runs")
     args = ap.parse_args()
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    for name, cfgf, n_tok, bs in (("tiny", tiny, 3000, 4), ("paper", paper, 2048, 1)):
+    for name, cfgf, n_tok, bs in (
+        ("cpu_tiny", cpu_tiny, 3000, 4),
+        ("gpu_large", gpu_large, 2048, 1),
+    ):
         cfg = cfgf().model
         model = HairTransformer(cfg)
         batch = batch_of(cfg, n_tok, bs)
@@ -109,14 +112,14 @@ def main() -> None:
         )
     if args.quick:
         return
-    cfg = paper().model
+    cfg = gpu_large().model
     model = HairTransformer(cfg)
     batch = batch_of(cfg, 8192, 1)
     for precision in ("fp32", "bf16"):
         before = rss_gib()
         tok_s, sec = measure(model, batch, steps=1, precision=precision)
         print(
-            f"paper  seq 8192 x 1, {precision}: {tok_s:6.0f} tok/s, {sec:5.1f} s/step, "
+            f"gpu_large seq 8192 x 1, {precision}: {tok_s:6.0f} tok/s, {sec:5.1f} s/step, "
             f"peak RSS {max(rss_gib(), before):.1f} GiB  ({tok_s / 98:.1f}x the released model's 98 tok/s)"
         )
 

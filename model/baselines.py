@@ -20,8 +20,8 @@ from scipy.spatial import cKDTree
 
 import schemas
 from model.metrics import subsample
-from pipeline import records as rec
-from pipeline.layout import cloud_files
+from pipeline.dataset import records as rec
+from pipeline.run.layout import cloud_files
 
 #: points of each training cloud kept for the retrieval search
 SEARCH_POINTS = 1024

@@ -2,7 +2,7 @@
 
 The presets are the one place a model or training number is written: every field a
 preset sets has no default here. A YAML/JSON config file names the preset it starts
-from (``preset: small``) and overrides keys below it.
+from (``preset: cpu_small``) and overrides keys below it.
 """
 
 from __future__ import annotations
@@ -32,6 +32,10 @@ class ConditionConfig:
     pretrained: str | None = None
 
 
+#: options that were switches and are now how every model is built
+ALWAYS_ON = frozenset({"global_condition", "ordinal_output", "card_structure", "position_cascade"})
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     d_model: int
@@ -43,33 +47,10 @@ class ModelConfig:
     #: Fourier frequencies of each attribute's ordinal value added to the point encoder
     #: (0: the paper's lookup tables alone)
     ordinal_frequencies: int
-    #: the pooled condition added to every token's input too (else only the prefix)
-    global_condition: bool = False
-    #: the decoders' logits get an ordinal term over the same Fourier features
-    ordinal_output: bool = False
-    #: every token's input also gets embeddings of its point's index within its card and
-    #: of the number of cards before it (counted from the kinds, so free at sampling)
-    card_structure: bool = False
-    #: every point token's input also gets the offsets and normals of the k cloud points
-    #: nearest to it (0: off): where the hair surface goes on from this point, and whether
-    #: it does, read straight from the condition rather than through attention
-    local_neighbours: int = 0
-    #: the position decoder is a cascade too: y is decoded given x, and z given x and y
-    #: (else the three are independent given f_i). A root's distribution is a ring round
-    #: the head; the product of its three marginals puts mass, and the greedy argmax,
-    #: where no root is. On in every preset (README: 30-minute Chamfer 0.0085 and 0.0112
-    #: with it, 0.0105 and 0.0214 without)
-    position_cascade: bool = False
-    #: in training, each hairstyle's condition is replaced by a learned null condition
-    #: with this probability (0: off); sampling can then guide by the difference
-    #: (classifier-free guidance, ``SampleConfig.guidance``)
-    condition_dropout: float = 0.0
     #: the cloud's three silhouettes (its occupancy seen along x, y and z, each a grid of
     #: this many cells a side, in the tokenizer's levels) added to the pooled condition
     #: through a zero-initialized linear map (0: off): the hair's extent handed to every
-    #: token, not left for the Perceiver's latents to learn. 16 in ``tiny`` (README:
-    #: 30-minute Chamfer 0.0071-0.0103 over four seeds, median 0.0084, against 0.0085-0.0112,
-    #: median 0.0098, without)
+    #: token, not left for the Perceiver's latents to learn
     silhouettes: int = 0
     mlp_ratio: int = 4
     #: embedding size of each attribute (paper: 16)
@@ -83,15 +64,20 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
         """The config of ``d``. A key this version does not know is an option that was
-        tried and removed (the README says which): a checkpoint that had it off loads,
-        one that had it on is refused, since its weights need code that is gone."""
+        tried and removed (docs/experiments.md): a checkpoint that had it off loads, one
+        that had it on is refused, since its weights need code that is gone. An option
+        that became the only behaviour (:data:`ALWAYS_ON`) is the other way round."""
         d = dict(d)
         cond = ConditionConfig(**d.pop("condition"))
         tok = TokenizerConfig.from_dict(d.pop("tokenizer"))
         known = {f.name for f in fields(cls)}
         for key in sorted(set(d) - known):
-            if d.pop(key):
-                raise ValueError(f"model option {key!r} is on, and this version has no such option")
+            on = bool(d.pop(key))
+            if on != (key in ALWAYS_ON):
+                state = "off" if key in ALWAYS_ON else "on"
+                raise ValueError(
+                    f"model option {key!r} is {state}, which this version cannot build"
+                )
         return cls(**d, condition=cond, tokenizer=tok)
 
 
@@ -105,8 +91,6 @@ class TrainConfig:
     warmup_steps: int
     eval_every: int
     checkpoint_every: int
-    #: standard deviation, in levels, of the ordinal targets (0: one-hot)
-    label_sigma: float
     #: "auto": bf16 autocast on CUDA where supported and on CPUs with AMX, else fp32
     precision: str = "auto"
     weight_decay: float = 0.01
@@ -116,25 +100,8 @@ class TrainConfig:
     #: one EOS per 1-6K tokens is otherwise never learned at a 0.5 threshold)
     mos_pos_weight: float = 40.0
     eos_pos_weight: float = 2000.0
-    #: the share of training samples that restart at a random later card: SOS, then that
-    #: card onwards, at its positions and card number in the whole sequence. The cards
-    #: before it are left out, so its root and shape must come from the cloud, as the
-    #: first card's must when sampling (0: every sample whole)
-    restart_prob: float = 0.0
-    #: squeeze and stretch every training sample, hairstyle and cloud alike: x and z by
-    #: one factor, y by another, each drawn in 1 +- this per sample and epoch (the
-    #: augmentation the paper leaves to future work; 0: as built)
-    augment_scale: float = 0.0
-    #: the share of training samples whose first card is another hairstyle's (the one the
-    #: reader gave before), its tokens not scored: the cards after it must follow the
-    #: cloud, not a first card of another style, as a greedy sample's must after a wrong
-    #: first card (0: every sample its own)
-    foreign_first_card: float = 0.0
     #: the learning rate decays to this fraction of ``lr`` (cosine)
     min_lr_ratio: float = 0.1
-    #: the weights validated and saved are an exponential moving average of the trained
-    #: ones with this decay per step (0: the trained weights)
-    ema_decay: float = 0.0
     eval_batches: int = 4
     seed: int = 0
     #: hairstyles held in memory for length bucketing
@@ -146,25 +113,27 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
+        """As :meth:`ModelConfig.from_dict`: a removed option must have been off."""
         d = dict(d)
         model = ModelConfig.from_dict(d.pop("model"))
+        known = {f.name for f in fields(cls)}
+        for key in sorted(set(d) - known):
+            if d.pop(key):
+                raise ValueError(f"training option {key!r} is on, and this version has none")
         if "betas" in d:
             d["betas"] = tuple(d["betas"])
         return cls(model=model, **d)
 
 
-def tiny() -> TrainConfig:
-    """Trains in minutes on 2 CPU cores (the DVC ``train`` stage and CI)."""
+def cpu_tiny() -> TrainConfig:
+    """A small model for 2 CPU cores: the DVC ``train`` stage's demonstration,
+    the tests, and ``benchmarks.learn``'s 30-minute runs."""
     model = ModelConfig(
         d_model=128,
         n_layers=2,
         n_heads=4,
         decoder_hidden=128,
         ordinal_frequencies=8,
-        global_condition=True,
-        ordinal_output=True,
-        card_structure=True,
-        position_cascade=True,
         silhouettes=16,
         condition=ConditionConfig(
             n_latents=32, width=128, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=1024
@@ -179,23 +148,17 @@ def tiny() -> TrainConfig:
         warmup_steps=20,
         eval_every=50,
         checkpoint_every=100,
-        label_sigma=0.0,
     )
 
 
-def small() -> TrainConfig:
-    """Learns the distribution of a 1,000-character corpus in 30 minutes on 2 CPU cores
-    (``python -m benchmarks.learn``)."""
+def cpu_small() -> TrainConfig:
+    """A wider, deeper model for longer CPU runs (``benchmarks.learn --preset cpu_small``)."""
     model = ModelConfig(
         d_model=256,
         n_layers=4,
         n_heads=4,
         decoder_hidden=256,
         ordinal_frequencies=8,
-        global_condition=True,
-        ordinal_output=True,
-        card_structure=True,
-        position_cascade=True,
         condition=ConditionConfig(
             n_latents=64, width=192, n_heads=4, n_self_layers=1, n_frequencies=8, n_points=2048
         ),
@@ -209,22 +172,21 @@ def small() -> TrainConfig:
         warmup_steps=100,
         eval_every=50,
         checkpoint_every=500,
-        label_sigma=0.0,
     )
 
 
-def paper() -> TrainConfig:
-    """The paper's transformer: 6 layers, 768 hidden; for a GPU (bf16, DDP)."""
+def gpu_large() -> TrainConfig:
+    """For a GPU (bf16, DDP): the paper's size (6 layers, 768 wide), not its architecture.
+
+    The official network uses GateLoop layers, relative positions and other heads; this
+    one is the same pre-norm transformer as the CPU presets, with learned absolute
+    positions, scaled up (README, "Model")."""
     model = ModelConfig(
         d_model=768,
         n_layers=6,
         n_heads=12,
         decoder_hidden=768,
         ordinal_frequencies=8,
-        global_condition=True,
-        ordinal_output=True,
-        card_structure=True,
-        position_cascade=True,
         condition=ConditionConfig(
             n_latents=256, width=768, n_heads=12, n_self_layers=4, n_frequencies=8, n_points=4096
         ),
@@ -238,11 +200,10 @@ def paper() -> TrainConfig:
         warmup_steps=2000,
         eval_every=2000,
         checkpoint_every=5000,
-        label_sigma=0.0,
     )
 
 
-PRESETS = {"tiny": tiny, "small": small, "paper": paper}
+PRESETS = {"cpu_tiny": cpu_tiny, "cpu_small": cpu_small, "gpu_large": gpu_large}
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -253,9 +214,9 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 def load_config(name_or_path: str, overrides: dict | None = None) -> TrainConfig:
-    """A preset name (``tiny``, ``small``, ``paper``) or a YAML/JSON file, with optional
-    nested overrides. A file may name ``preset:`` to start from and override any key below
-    it."""
+    """A preset name (``cpu_tiny``, ``cpu_small``, ``gpu_large``) or a YAML/JSON file,
+    with optional nested overrides. A file may name ``preset:`` to start from and
+    override any key below it."""
     if name_or_path in PRESETS:
         base = PRESETS[name_or_path]().to_dict()
     else:
@@ -265,7 +226,7 @@ def load_config(name_or_path: str, overrides: dict | None = None) -> TrainConfig
             if path.suffix in (".yaml", ".yml")
             else json.loads(path.read_text())
         )
-        base = PRESETS[raw.pop("preset", "tiny")]().to_dict()
+        base = PRESETS[raw.pop("preset", "cpu_tiny")]().to_dict()
         base = _merge(base, raw)
     if overrides:
         base = _merge(base, overrides)

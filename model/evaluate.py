@@ -42,13 +42,13 @@ from model.data import hairstyle_sequence
 from model.metrics import all_metrics, card_metrics
 from model.sample import SampleConfig, card_prefix, generate, mesh_points, to_hairstyle
 from model.tokenizer import decode_points, encode_points
-from pipeline import records as rec
-from pipeline.cards import build_mesh
-from pipeline.io import write_json, write_table
-from pipeline.layout import default_clouds, model_path
-from pipeline.params import EvaluateParams, load_params
-from pipeline.readers import find_clouds, find_hairstyle, iter_hairstyles
-from pipeline.surface import sample_points, seed_of
+from pipeline.dataset import records as rec
+from pipeline.dataset.readers import find_clouds, find_hairstyle, iter_hairstyles
+from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.surface import sample_points, seed_of
+from pipeline.run.io import write_json, write_table
+from pipeline.run.layout import default_clouds, model_path
+from pipeline.run.params import EvaluateParams, load_params
 
 log = logging.getLogger(__name__)
 
@@ -186,9 +186,6 @@ def evaluate(
             "ended": g.ended,
             # cards the copy rule cut and left out (SampleConfig.copy_points)
             "copies": g.events["copy"],
-            # with SampleConfig.best_of: the candidate kept and its Chamfer to the cloud
-            "candidate": g.candidate,
-            "fit": g.fit,
             **{f"{k}_id": v for k, v in picks.items()},
             "tokens_per_triangle": (len(h.points) + len(h.card_length) + 1) / n_tris
             if n_tris
@@ -231,7 +228,7 @@ def evaluate(
     metrics = summarize(rows, failures, seconds)
     write_json(metrics, out / "metrics.json")
     if sheet:
-        from pipeline.render import render_grid, render_roots
+        from pipeline.dataset.render import render_grid, render_roots
 
         render_grid(sheet, out / "contact_sheet.png")
         render_roots(roots, out / "roots.png")
@@ -276,8 +273,6 @@ def summarize(rows: list[dict], failures: dict, seconds: float) -> dict:
         "failures": failures,
         "seconds_per_hairstyle": seconds / max(n, 1),
         "eos_rate": float(np.mean([r["ended"] == "eos" for r in rows])) if n else None,
-        # with SampleConfig.best_of: how many kept another candidate than the plain one
-        "explored_kept": int(sum(r["candidate"] > 0 for r in rows)),
         "cards_ratio": float(np.median([r["cards_pred"] / r["cards_true"] for r in rows]))
         if n
         else None,

@@ -8,26 +8,18 @@
 Position ``i`` predicts token ``i + 1``. In training the cascade is teacher-forced with the
 ground-truth position and width.
 
-Additions to the paper's network, each switchable in :class:`ModelConfig` (measured in
-the README):
+Additions to the paper's network (docs/experiments.md has what each one bought):
 
 - ordinal Fourier features of every attribute's level, added to the control point
   encoder's output (a lookup table alone must learn from scratch that level 200 is next
   to level 201), and ordinal logits, the same idea on the output side;
-- the pooled condition added to every token (``global_condition``);
+- the pooled condition added to every token;
 - card structure: embeddings of a point's index within its card and of the cards before
-  it (``card_structure``);
-- local neighbours: each point token's input also gets the offsets and normals of its
-  nearest condition points (``local_neighbours``, :meth:`HairTransformer.neighbour_features`),
-  so whether and where the hair goes on from a point is read from the cloud directly;
-- a position cascade: y decoded given x, z given x and y (``position_cascade``), so a
-  multimodal position (where the next card's root is) is not the product of three
-  marginals;
-- condition dropout: a learned null condition stands in for the cloud of some training
-  hairstyles (``condition_dropout``), so that sampling can be guided away from what the
-  model would draw without a condition (:class:`model.sample.Guided`);
-- silhouettes: the cloud's occupancy seen along each axis, added to the pooled condition
-  (``silhouettes``, :meth:`HairTransformer.silhouette_features`).
+  it;
+- a position cascade: y decoded given x, z given x and y, so a multimodal position
+  (where the next card's root is) is not the product of three marginals;
+- silhouettes (``ModelConfig.silhouettes``): the cloud's occupancy seen along each axis,
+  added to the pooled condition (:meth:`HairTransformer.silhouette_features`).
 """
 
 from __future__ import annotations
@@ -50,7 +42,6 @@ from model.tokenizer import (
     POINT,
     SOS,
     Piecewise,
-    level_values,
     undiscretize,
 )
 
@@ -59,11 +50,6 @@ N_KINDS = 5
 #: 100 points when sampled) and the cards before it, larger values share the last row
 MAX_CARD_POSITION = 128
 MAX_CARD_NUMBER = 256
-#: neighbour offsets are fed in units of 1/LOCAL_SCALE: 0.05, the spacing of ~1,000 cloud
-#: points over a hairstyle in the normalized frame, becomes 1
-LOCAL_SCALE = 20.0
-#: tokens whose neighbours are searched at once (bounds the (B, chunk, N) distances)
-LOCAL_CHUNK = 1024
 
 
 def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -78,36 +64,14 @@ def card_structure(kind: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 @dataclass
 class Batch:
-    """A padded batch (right padding, kind PAD).
-
-    ``skipped`` and ``first_card`` (B,) describe a sequence that restarts at a later card
-    (``TrainConfig.restart_prob``): SOS, then that card onwards. Its tokens keep the
-    positions and card numbers they have in the whole sequence: ``skipped`` tokens and
-    ``first_card`` cards were left out after SOS. None: every sequence is whole.
-
-    ``loss_from`` (B,): the first token of each sequence whose prediction is scored
-    (``TrainConfig.foreign_first_card``: the tokens before it are another hairstyle's
-    first card, history only). None: every token is scored."""
+    """A padded batch (right padding, kind PAD)."""
 
     cloud: torch.Tensor  # (B, N, 6) float
     kind: torch.Tensor  # (B, T) long
     levels: torch.Tensor  # (B, T, 5) long
-    skipped: torch.Tensor | None = None  # (B,) long
-    first_card: torch.Tensor | None = None  # (B,) long
-    loss_from: torch.Tensor | None = None  # (B,) long
 
     def to(self, device) -> Batch:
-        def move(t):
-            return None if t is None else t.to(device)
-
-        return Batch(
-            self.cloud.to(device),
-            self.kind.to(device),
-            self.levels.to(device),
-            move(self.skipped),
-            move(self.first_card),
-            move(self.loss_from),
-        )
+        return Batch(self.cloud.to(device), self.kind.to(device), self.levels.to(device))
 
 
 @dataclass(frozen=True)
@@ -116,8 +80,6 @@ class LossWeights:
 
     mos_pos_weight: float
     eos_pos_weight: float
-    #: standard deviation, in levels, of the ordinal targets (0: one-hot targets)
-    label_sigma: float = 0.0
 
 
 def _mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
@@ -168,21 +130,6 @@ def silhouette_edges(axis: Piecewise, cells: int) -> torch.Tensor:
     return torch.from_numpy(undiscretize(first, **asdict(axis), at=0.0)).float()
 
 
-def ordinal_ce(logp: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Cross-entropy of (P, n) log-probabilities against a Gaussian of ``sigma`` levels
-    around each target level (cut at 3 sigma, renormalized inside the range): the ordinal
-    targets. Only the levels of each window are gathered, so the cost is that of the
-    one-hot loss."""
-    n = logp.shape[-1]
-    half = max(1, int(math.ceil(3 * sigma)))
-    offsets = torch.arange(-half, half + 1, device=logp.device)
-    idx = target[:, None] + offsets[None, :]  # (P, W)
-    inside = (idx >= 0) & (idx < n)
-    w = torch.exp(-0.5 * (offsets.float() / sigma) ** 2)[None, :] * inside
-    w = w / w.sum(-1, keepdim=True)
-    return -(w * logp.gather(1, idx.clamp(0, n - 1))).sum(-1).mean()
-
-
 class HairTransformer(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -201,26 +148,13 @@ class HairTransformer(nn.Module):
                 )
             self.ordinal_proj = nn.Linear(5 * 2 * cfg.ordinal_frequencies, cfg.d_model)
         self.kind_embed = nn.Embedding(N_KINDS, cfg.d_model)
-        if cfg.card_structure:
-            self.card_position_embed = nn.Embedding(MAX_CARD_POSITION, cfg.d_model)
-            self.card_number_embed = nn.Embedding(MAX_CARD_NUMBER, cfg.d_model)
-        if cfg.local_neighbours:
-            values = level_values(cfg.tokenizer)  # the position tables: x, y, z
-            for i, name in enumerate(ATTRIBUTES[:3]):
-                centres = torch.from_numpy(values[i]).float()
-                self.register_buffer(f"centre_{name}", centres, persistent=False)
-            self.local_embed = _mlp(6 * cfg.local_neighbours, cfg.d_model, cfg.d_model)
+        self.card_position_embed = nn.Embedding(MAX_CARD_POSITION, cfg.d_model)
+        self.card_number_embed = nn.Embedding(MAX_CARD_NUMBER, cfg.d_model)
         n_cond = cfg.condition.n_latents
         self.pos_embed = nn.Embedding(n_cond + cfg.tokenizer.max_length, cfg.d_model)
         self.condition = PointCloudEncoder(cfg.condition)
         self.cond_proj = nn.Linear(cfg.condition.width, cfg.d_model)
-        if cfg.global_condition:
-            self.cond_global = nn.Linear(cfg.condition.width, cfg.d_model)
-        if cfg.condition_dropout:
-            if cfg.local_neighbours:
-                raise ValueError("condition_dropout: local_neighbours reads the cloud directly")
-            self.null_cond = nn.Parameter(torch.zeros(cfg.condition.n_latents, cfg.d_model))
-            self.null_glob = nn.Parameter(torch.zeros(cfg.d_model))
+        self.cond_global = nn.Linear(cfg.condition.width, cfg.d_model)
         if cfg.silhouettes:
             for name in ATTRIBUTES[:3]:
                 self.register_buffer(
@@ -234,13 +168,11 @@ class HairTransformer(nn.Module):
         )
         self.ln_f = nn.LayerNorm(cfg.d_model)
         h = cfg.decoder_hidden
-        ordf = cfg.ordinal_frequencies if cfg.ordinal_output else 0
-        if cfg.position_cascade:
-            self.dec_p = nn.ModuleList(
-                Decoder(cfg.d_model + i * a, h, [n_levels[i]], ordf) for i in range(3)
-            )
-        else:
-            self.dec_p = Decoder(cfg.d_model, h, list(n_levels[:3]), ordf)
+        ordf = cfg.ordinal_frequencies
+        # the position cascade: x from f, y from f and x, z from f, x and y
+        self.dec_p = nn.ModuleList(
+            Decoder(cfg.d_model + i * a, h, [n_levels[i]], ordf) for i in range(3)
+        )
         self.dec_w = Decoder(cfg.d_model + 3 * a, h, [n_levels[3]], ordf)
         self.dec_t = Decoder(cfg.d_model + 4 * a, h, [n_levels[4]], ordf)
         self.mos_head = _mlp(cfg.d_model, h, 1)
@@ -277,16 +209,11 @@ class HairTransformer(nn.Module):
         offset: int = 0,
         glob: torch.Tensor | None = None,
         structure: tuple[torch.Tensor, torch.Tensor] | None = None,
-        cloud: torch.Tensor | None = None,
-        restart: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """(B, T) kinds + (B, T, 5) levels -> (B, T, C) inputs, positions from ``offset``;
         ``glob`` (B, C), the pooled condition, is added to every token when given.
         ``structure``: the tokens' :func:`card_structure` when they do not start the
-        sequence (incremental decoding), else it is computed from ``kind``.
-        ``cloud`` (B, N, 6): the condition, for ``local_neighbours``.
-        ``restart``: a batch's ``(skipped, first_card)`` (:class:`Batch`), added to the
-        positions after SOS and to the card numbers."""
+        sequence (incremental decoding), else it is computed from ``kind``."""
         is_point = (kind == POINT).unsqueeze(-1)
         h = self.point_encoder(self.embed_attrs(levels))
         if self.cfg.ordinal_frequencies:
@@ -297,41 +224,11 @@ class HairTransformer(nn.Module):
         h = h * is_point + self.kind_embed(kind)
         n_cond = self.cfg.condition.n_latents
         pos = torch.arange(offset, offset + kind.shape[1], device=kind.device) + n_cond
-        if restart is not None:  # (B, T): SOS and the padding keep their positions
-            pos = pos + restart[0][:, None] * ((kind != SOS) & (kind != PAD))
         h = h + self.pos_embed(pos)
-        if self.cfg.card_structure:
-            position, number = structure if structure is not None else card_structure(kind)
-            if restart is not None:
-                number = number + restart[1][:, None]
-            h = h + self.card_position_embed(position.clamp(max=MAX_CARD_POSITION - 1))
-            h = h + self.card_number_embed(number.clamp(max=MAX_CARD_NUMBER - 1))
-        if self.cfg.local_neighbours:
-            if cloud is None:
-                raise ValueError("local_neighbours needs the condition cloud")
-            h = h + self.local_embed(self.neighbour_features(levels, cloud)) * is_point
+        position, number = structure if structure is not None else card_structure(kind)
+        h = h + self.card_position_embed(position.clamp(max=MAX_CARD_POSITION - 1))
+        h = h + self.card_number_embed(number.clamp(max=MAX_CARD_NUMBER - 1))
         return h if glob is None else h + glob[:, None]
-
-    @torch.no_grad()
-    def neighbour_features(self, levels: torch.Tensor, cloud: torch.Tensor) -> torch.Tensor:
-        """(B, T, 5) levels, (B, N, 6) cloud -> (B, T, 6k): for each token's point (its
-        levels' centres), the offsets (times ``LOCAL_SCALE``) and normals of its k nearest
-        cloud points, nearest first. Searched ``LOCAL_CHUNK`` tokens at a time."""
-        k = self.cfg.local_neighbours
-        xyz = torch.stack(
-            [getattr(self, f"centre_{a}")[levels[..., i]] for i, a in enumerate(ATTRIBUTES[:3])],
-            dim=-1,
-        ).to(cloud.dtype)  # (B, T, 3)
-        pts = cloud[..., :3]
-        out = []
-        for t0 in range(0, xyz.shape[1], LOCAL_CHUNK):
-            q = xyz[:, t0 : t0 + LOCAL_CHUNK]
-            idx = torch.cdist(q, pts).topk(k, dim=-1, largest=False).indices
-            near = cloud.gather(1, idx.flatten(1)[..., None].expand(-1, -1, 6))
-            near = near.view(*idx.shape, 6)  # (B, t, k, 6)
-            off = (near[..., :3] - q[:, :, None]) * LOCAL_SCALE
-            out.append(torch.cat([off, near[..., 3:]], dim=-1).flatten(2))
-        return torch.cat(out, dim=1).to(self.local_embed[0].weight.dtype)
 
     @torch.no_grad()
     def silhouette_features(self, cloud: torch.Tensor) -> torch.Tensor:
@@ -354,26 +251,15 @@ class HairTransformer(nn.Module):
             out.append(occ.scatter_(1, flat, 1.0))
         return torch.cat(out, dim=-1)
 
-    def encode_condition(
-        self, cloud: torch.Tensor, null: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def encode_condition(self, cloud: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, N, 6) -> (B, L, C) condition tokens with their positions, and the pooled
-        condition (B, C) added to every token (``global_condition``), else None.
-        ``null`` (B,) bool: those rows get the learned null condition instead
-        (``condition_dropout``)."""
+        condition (B, C) added to every token."""
         latents = self.condition(cloud)
         cond = self.cond_proj(latents)
         pos = torch.arange(cond.shape[1], device=cloud.device)
-        glob = self.cond_global(latents.mean(1)) if self.cfg.global_condition else None
+        glob = self.cond_global(latents.mean(1))
         if self.cfg.silhouettes:
-            sil = self.silhouette_proj(self.silhouette_features(cloud).to(cond.dtype))
-            glob = sil if glob is None else glob + sil
-        if null is not None:
-            if not self.cfg.condition_dropout:
-                raise ValueError("a null condition needs a model trained with condition_dropout")
-            cond = torch.where(null[:, None, None], self.null_cond.to(cond.dtype), cond)
-            base = glob if glob is not None else torch.zeros_like(cond[:, 0])
-            glob = torch.where(null[:, None], self.null_glob.to(base.dtype), base)
+            glob = glob + self.silhouette_proj(self.silhouette_features(cloud).to(cond.dtype))
         return cond + self.pos_embed(pos), glob
 
     def run_blocks(self, x: torch.Tensor, caches: list[dict] | None = None) -> torch.Tensor:
@@ -383,19 +269,11 @@ class HairTransformer(nn.Module):
 
     # ------------------------------------------------------------------ heads
 
-    @property
-    def position_cascade(self) -> bool:
-        return self.cfg.position_cascade
-
     def position_logits(
         self, f: torch.Tensor, levels: torch.Tensor | None = None, axes=(0, 1, 2)
     ) -> list[torch.Tensor]:
-        """The logits of the position ``axes`` (of x, y, z). With ``position_cascade``
-        each axis is decoded given the levels of the axes before it in ``levels`` (..., >=2),
-        else the three are independent given ``f`` and ``levels`` is not read."""
-        if not self.cfg.position_cascade:
-            out = self.dec_p(f)
-            return [out[i] for i in axes]
+        """The logits of the position ``axes`` (of x, y, z), each axis decoded given the
+        levels of the axes before it in ``levels`` (..., >= 2; unread for x alone)."""
         return [
             self.dec_p[i](f if i == 0 else torch.cat([f, self.embed_attrs(levels, i)], dim=-1))[0]
             for i in axes
@@ -420,25 +298,14 @@ class HairTransformer(nn.Module):
         -------
         logits : dict of tensors over the hairstyle positions that predict a next token
         loss : scalar tensor, CE(attributes) + BCE(EOS) + BCE(MOS); parts in ``logits["parts"]``
-            (``ce`` there is always against the one-hot targets, whatever trains)
         """
-        null = None
-        if self.training and self.cfg.condition_dropout:
-            b = batch.cloud.shape[0]
-            null = torch.rand(b, device=batch.cloud.device) < self.cfg.condition_dropout
-        cond, glob = self.encode_condition(batch.cloud, null)  # (B, L, C), (B, C)
-        restart = None if batch.skipped is None else (batch.skipped, batch.first_card)
-        tok = self.embed_tokens(
-            batch.kind, batch.levels, glob=glob, cloud=batch.cloud, restart=restart
-        )  # (B, T, C)
+        cond, glob = self.encode_condition(batch.cloud)  # (B, L, C), (B, C)
+        tok = self.embed_tokens(batch.kind, batch.levels, glob=glob)  # (B, T, C)
         x = self.run_blocks(torch.cat([cond, tok], dim=1))
         f = x[:, cond.shape[1] : -1]  # (B, T-1, C): position i predicts token i+1
         nxt_kind = batch.kind[:, 1:]
         nxt = batch.levels[:, 1:]
         valid = (nxt_kind != PAD) & (batch.kind[:, :-1] != PAD)
-        if batch.loss_from is not None:  # position i predicts token i + 1
-            target = torch.arange(1, nxt_kind.shape[1] + 1, device=nxt_kind.device)
-            valid = valid & (target[None, :] >= batch.loss_from[:, None])
         point = (nxt_kind == POINT) & valid
         fp = f[point]  # (P, C)
         tp = nxt[point]  # (P, 5)
@@ -450,12 +317,6 @@ class HairTransformer(nn.Module):
         heads = [lg.float() for lg in heads]
         logps = [lg.log_softmax(-1) for lg in heads]
         hard = [-lp.gather(1, tp[:, i : i + 1]).mean() for i, lp in enumerate(logps)]
-        if weights.label_sigma > 0:
-            ce_train = sum(
-                ordinal_ce(lp, tp[:, i], weights.label_sigma) for i, lp in enumerate(logps)
-            )
-        else:
-            ce_train = sum(hard)
         mos_logit, eos_logit = self.stop_logits(f[valid])
         mos_t = (nxt_kind[valid] == MOS).float()
         eos_t = (nxt_kind[valid] == EOS).float()
@@ -469,7 +330,7 @@ class HairTransformer(nn.Module):
             eos_t,
             pos_weight=torch.tensor(weights.eos_pos_weight, device=f.device),
         )
-        loss = ce_train + mos + eos
+        loss = sum(hard) + mos + eos
         logits = {
             **dict(zip(ATTRIBUTES, heads, strict=True)),
             "mos": mos_logit,
@@ -491,20 +352,17 @@ class HairTransformer(nn.Module):
         *,
         use_cache: bool = True,
         capacity: int | None = None,
-        null: torch.Tensor | None = None,
     ):
         """Condition + SOS through the transformer; returns (f of SOS, decoding state).
 
         ``capacity``: tokens the KV cache is sized for (default: the maximum length).
-        ``null`` (B,) bool: rows decoded under the null condition (``condition_dropout``).
         """
         b = cloud.shape[0]
-        cond, glob = self.encode_condition(cloud, null)
+        cond, glob = self.encode_condition(cloud)
         kind = torch.full((b, 1), SOS, dtype=torch.long, device=cloud.device)
         levels = torch.zeros((b, 1, 5), dtype=torch.long, device=cloud.device)
         cap = cond.shape[1] + (capacity or self.cfg.tokenizer.max_length)
         state = {
-            "cloud": cloud,
             "cond": cond,
             "glob": glob,
             "kind": [kind],
@@ -516,7 +374,7 @@ class HairTransformer(nn.Module):
             "caches": [{"capacity": cap} for _ in self.blocks] if use_cache else None,
         }
         x = self.run_blocks(
-            torch.cat([cond, self.embed_tokens(kind, levels, glob=glob, cloud=cloud)], dim=1),
+            torch.cat([cond, self.embed_tokens(kind, levels, glob=glob)], dim=1),
             state["caches"],
         )
         return x[:, -1], state
@@ -536,13 +394,12 @@ class HairTransformer(nn.Module):
                 offset=t,
                 glob=state["glob"],
                 structure=(position[:, None], number[:, None]),
-                cloud=state["cloud"],
             )
             return self.run_blocks(x, state["caches"])[:, -1]
         state["kind"].append(kind[:, None])
         state["levels"].append(levels[:, None])
         kinds, lv = torch.cat(state["kind"], dim=1), torch.cat(state["levels"], dim=1)
-        emb = self.embed_tokens(kinds, lv, glob=state["glob"], cloud=state["cloud"])
+        emb = self.embed_tokens(kinds, lv, glob=state["glob"])
         x = torch.cat([state["cond"], emb], dim=1)
         return self.run_blocks(x)[:, -1]
 

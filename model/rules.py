@@ -21,21 +21,10 @@ from model.tokenizer import EOS, MOS, POINT, TokenizerConfig, level_values
 class SampleConfig:
     temperature: float = 1.0
     top_k: int = 0
-    #: classifier-free guidance: every logit is ``null + guidance * (cond - null)``, from
-    #: the model under its condition and under the null condition (1: the conditional
-    #: model alone; other values need a model trained with ``condition_dropout``)
-    guidance: float = 1.0
     #: the temperature of a card's first point (its root) where it should differ from
     #: ``temperature`` (None: the same). Greedy roots pile up: the most probable next root
     #: is where the cards so far already are
     root_temperature: float | None = None
-    #: candidates decoded per cloud (1: off). Candidate 0 is decoded as configured; the
-    #: others draw every card's root at ``explore_temperature``, everything else as
-    #: configured. The candidate whose mesh lies nearest the input cloud (the Chamfer
-    #: distance of surface samples) is kept: what the retrieval baseline does with
-    #: training hairstyles, done with the model's own. Costs ``best_of`` x the decoding
-    best_of: int = 1
-    explore_temperature: float = 1.0
     seed: int = 0
     use_cache: bool = True
     max_tokens: int = 8192
@@ -55,13 +44,8 @@ class SampleConfig:
     #: a card whose first ``copy_points`` points repeat, level for level, the first points
     #: of an earlier card of the same hairstyle is a copy (0: off). Greedy decoding falls
     #: into loops, the same card from the same root again and again, and no true card is
-    #: one at 6 points (none of 53,491 generated cards nor of the real VRoid files' 179;
-    #: tests/model/test_oracle.py). A copy ends at once (MOS), is left out of the output,
-    #: and the next root is drawn at ``copy_temperature``. On by default since it was
-    #: scored on five 30-minute models: the samples that collapse onto one strand
-    #: (Chamfer over 0.02) went from 15 to 7 of 100, the mean Chamfer fell on three models,
-    #: held on one and rose on one, and the median moved by -0.0018 to +0.0012
-    #: (README, "The copy rule")
+    #: one (tests/model/test_oracle.py). A copy ends at once (MOS), is left out of the
+    #: output, and the next root is drawn at ``copy_temperature`` (docs/experiments.md)
     copy_points: int = 6
     copy_temperature: float = 1.0
     root_check: bool = True

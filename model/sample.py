@@ -12,9 +12,6 @@ each switchable:
 - copies (``copy_points``, on by default; 0 turns it off): a card that opens as an
   earlier card of the hairstyle did (its first 6 points, level for level) ends at once
   and is left out, and the next root is drawn at ``copy_temperature``;
-- classifier-free guidance (``guidance``, :class:`Guided`), off by default;
-- best of K (``best_of``, off by default): K candidates per cloud, the one nearest the
-  cloud kept;
 - length normalization: a card stops at ``hard_stop`` points; a card of more than
   ``resample_over`` points is resampled to ``resample_to`` by a cubic spline (in the
   output; the model's context keeps the points it generated, so that all sequences of a
@@ -48,18 +45,16 @@ import torch
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
-from model.metrics import chamfer, subsample
 from model.network import HairTransformer
 from model.rules import EVENTS, Rules, SampleConfig
 from model.tokenizer import EOS, MOS, POINT, TokenSequence, level_values
-from pipeline.cards import build_mesh
-from pipeline.surface import sample_points
+from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.surface import sample_points
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "Generated",
-    "Guided",
     "SampleConfig",
     "card_prefix",
     "generate",
@@ -80,10 +75,6 @@ class Generated:
     events: dict
     #: how the sequence ended: "eos" or "max_tokens"
     ended: str = "max_tokens"
-    #: with ``SampleConfig.best_of``: which candidate was kept (0: the one decoded as
-    #: configured), and its Chamfer distance to the input cloud
-    candidate: int = 0
-    fit: float | None = None
 
 
 def resample_card(values: np.ndarray, n: int) -> np.ndarray:
@@ -103,60 +94,6 @@ def _pick(logits: torch.Tensor, cfg: SampleConfig, gen: torch.Generator) -> torc
     return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=gen).squeeze(-1)
 
 
-class Guided:
-    """The decoding interface of a model trained with ``condition_dropout``, guided.
-
-    Every call runs the batch twice over, under its conditions and under the null one,
-    and each logit becomes ``null + scale * (cond - null)``: what the condition changes,
-    ``scale`` times over. The decoding state and ``f`` hold both halves."""
-
-    def __init__(self, model: HairTransformer, scale: float):
-        # a model without a null condition is refused by its encode_condition, at start
-        self.model, self.scale, self.cfg = model, float(scale), model.cfg
-
-    def eval(self) -> Guided:
-        self.model.eval()
-        return self
-
-    def _mix(self, logits: torch.Tensor) -> torch.Tensor:
-        cond, null = logits.chunk(2)
-        return null + self.scale * (cond - null)
-
-    @staticmethod
-    def _twice(t: torch.Tensor) -> torch.Tensor:
-        return torch.cat([t, t])
-
-    def start(self, clouds: torch.Tensor, **kw):
-        b = clouds.shape[0]
-        null = torch.arange(2 * b, device=clouds.device) >= b
-        return self.model.start(self._twice(clouds), null=null, **kw)
-
-    def step(self, state: dict, kind: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
-        return self.model.step(state, self._twice(kind), self._twice(levels))
-
-    def stop_logits(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mos, eos = self.model.stop_logits(f)
-        return self._mix(mos), self._mix(eos)
-
-    @property
-    def position_cascade(self) -> bool:
-        return self.model.position_cascade
-
-    def position_logits(self, f: torch.Tensor, levels=None, axes=(0, 1, 2)) -> list[torch.Tensor]:
-        twice = None if levels is None else self._twice(levels)
-        return [self._mix(lg) for lg in self.model.position_logits(f, twice, axes)]
-
-    def width_logits(self, f: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
-        return self._mix(self.model.width_logits(f, self._twice(levels)))
-
-    def thickness_logits(self, f: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
-        return self._mix(self.model.thickness_logits(f, self._twice(levels)))
-
-
-#: surface points of a candidate and of its input cloud compared by ``best_of``
-FIT_POINTS = 2000
-
-
 @torch.inference_mode()
 def generate(
     model: HairTransformer,
@@ -171,79 +108,23 @@ def generate(
     Parameters
     ----------
     clouds : (B, N, 6) float tensor, points and normals fed to the encoder
-    input_points : per sample (n, 3) arrays for root verification and ``best_of``
-        (default: the clouds)
+    input_points : per sample (n, 3) arrays for root verification (default: the clouds)
     prefix : per sample, tokens that follow SOS whatever the model says (teacher
         forcing, e.g. a hairstyle's first true cards; :func:`card_prefix`); the rules'
         events count only the tokens decoded after it
     """
     cfg = cfg or SampleConfig()
     pts_in = input_points or [c[:, :3].float().cpu().numpy() for c in clouds]
-    k = cfg.best_of
-    if k <= 1:
-        return _decode_batch(model, clouds, cfg, pts_in, prefix, None)
-    b = clouds.shape[0]
-
-    def each_k(xs):
-        return [x for x in xs for _ in range(k)]
-
-    explore = np.arange(b * k) % k != 0
-    cands = _decode_batch(
-        model,
-        clouds.repeat_interleave(k, 0),
-        cfg,
-        each_k(pts_in),
-        each_k(prefix) if prefix else None,
-        explore,
-    )
-    out = []
-    for i in range(b):
-        group = cands[i * k : (i + 1) * k]
-        fits = [cloud_fit(g, pts_in[i], cfg.seed) for g in group]
-        j = int(np.argmin(fits))
-        out.append(dataclasses.replace(group[j], candidate=j, fit=fits[j]))
-    return out
-
-
-def mesh_points(h, n: int, seed: int) -> np.ndarray:
-    """``n`` surface points of the card meshes rebuilt from a hairstyle's control points
-    (a :class:`Generated` or a :class:`pipeline.records.Hairstyle`), (n, 3)."""
-    mesh = build_mesh(h.points, h.width, h.thickness, h.card_length)
-    return sample_points(mesh.vertices, mesh.faces, n, seed)
-
-
-def cloud_fit(g: Generated, cloud: np.ndarray, seed: int) -> float:
-    """Chamfer distance between ``FIT_POINTS`` surface points of a generated hairstyle's
-    mesh and as many points of the input cloud (inf without cards)."""
-    if not len(g.card_length):
-        return float("inf")
-    ref = subsample(cloud, FIT_POINTS, np.random.default_rng(seed))
-    return chamfer(mesh_points(g, FIT_POINTS, seed), ref)
-
-
-@torch.inference_mode()
-def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> list[Generated]:
-    """One hairstyle per row; rows where ``explore`` is set draw their roots at
-    ``cfg.explore_temperature``."""
     model.eval()
-    if cfg.guidance != 1.0:
-        model = Guided(model, cfg.guidance)
     tok = model.cfg.tokenizer
     device = clouds.device
     b = clouds.shape[0]
     gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
     rules = Rules(b, cfg, tok, [cKDTree(p) for p in pts_in])
-    # each row's root temperature, and the configs of those that differ from cfg's
-    root_t = np.full(b, cfg.temperature if cfg.root_temperature is None else cfg.root_temperature)
-    if explore is not None:
-        root_t[explore] = cfg.explore_temperature
-    root_cfgs = [
-        (torch.from_numpy(root_t == t).to(device), dataclasses.replace(cfg, temperature=float(t)))
-        for t in np.unique(root_t)
-        if t != cfg.temperature
-    ]
+    root_cfg = None
+    if cfg.root_temperature is not None and cfg.root_temperature != cfg.temperature:
+        root_cfg = dataclasses.replace(cfg, temperature=cfg.root_temperature)
     copy_cfg = dataclasses.replace(cfg, temperature=cfg.copy_temperature)
-    groups = [(0,), (1,), (2,)] if model.position_cascade else [(0, 1, 2)]
     f, state = model.start(clouds, use_cache=cfg.use_cache, capacity=cfg.max_tokens)
     n_tokens = np.ones(b, dtype=np.int64)  # SOS
     levels = torch.zeros((b, 5), dtype=torch.long, device=device)
@@ -259,18 +140,17 @@ def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> 
         mos_p = torch.sigmoid(mos_l.float()).cpu().numpy()
         eos_p = torch.sigmoid(eos_l.float()).cpu().numpy()
         levels.zero_()
-        drawn = []
-        if root_cfgs and rules.opening.any():
-            opening = torch.from_numpy(rules.opening).to(device)
-            drawn = [(rows & opening, rc) for rows, rc in root_cfgs]
-        if rules.explore.any():  # after a copy (the copy rule), over the row's own root_cfgs
+        drawn = []  # (rows, config) drawn otherwise than by cfg
+        if root_cfg is not None and rules.opening.any():
+            drawn.append((torch.from_numpy(rules.opening).to(device), root_cfg))
+        if rules.explore.any():  # the root after a copy (the copy rule)
             rows = torch.from_numpy(rules.explore & rules.opening).to(device)
             drawn.append((rows, copy_cfg))
-        for axes in groups:  # x, y, z: at once, or one after another (position_cascade)
-            for a, lg in zip(axes, model.position_logits(f, levels, axes), strict=True):
-                levels[:, a] = _pick(lg.float(), cfg, gen)
-                for rows, rc in drawn:
-                    levels[:, a] = torch.where(rows, _pick(lg.float(), rc, gen), levels[:, a])
+        for a in range(3):  # x, then y given x, then z given both (the position cascade)
+            lg = model.position_logits(f, levels, (a,))[0].float()
+            levels[:, a] = _pick(lg, cfg, gen)
+            for rows, rc in drawn:
+                levels[:, a] = torch.where(rows, _pick(lg, rc, gen), levels[:, a])
         kind = rules.kinds(mos_p, eos_p)
         candidates = functools.partial(root_candidates, model, f, cfg.root_candidates)
         xyz = rules.verify_roots(levels[:, :3].cpu().numpy(), candidates, kind)
@@ -298,16 +178,21 @@ def _decode_batch(model, clouds, cfg: SampleConfig, pts_in, prefix, explore) -> 
     return out
 
 
+def mesh_points(h, n: int, seed: int) -> np.ndarray:
+    """``n`` surface points of the card meshes rebuilt from a hairstyle's control points
+    (a :class:`Generated` or a :class:`pipeline.dataset.records.Hairstyle`), (n, 3)."""
+    mesh = build_mesh(h.points, h.width, h.thickness, h.card_length)
+    return sample_points(mesh.vertices, mesh.faces, n, seed)
+
+
 def root_candidates(model, f: torch.Tensor, k: int) -> np.ndarray:
     """(B, k, 3): the k most probable (x, y, z) level combinations of every row, by a beam
-    of width k over x, then y, then z. Exact when the axes are independent given f (an
-    (x, y) outside the best k pairs has k better pairs with the same z); with
-    ``position_cascade``, the beam's approximation of the joint."""
-    b = f.shape[0] // 2 if isinstance(model, Guided) else f.shape[0]
+    of width k over x, then y, then z: the beam's approximation of the cascade's joint."""
+    b = f.shape[0]
     levels = torch.zeros((b, 1, 5), dtype=torch.long, device=f.device)
     score = torch.zeros((b, 1), device=f.device)
     for a in range(3):
-        m = levels.shape[1]  # Guided's halves stay in their order when repeated
+        m = levels.shape[1]
         lg = model.position_logits(f.repeat_interleave(m, dim=0), levels.flatten(0, 1), (a,))[0]
         logp = lg.float().log_softmax(-1).view(b, m, -1)
         score, best = (score[..., None] + logp).flatten(1).topk(k, dim=1)
@@ -352,8 +237,8 @@ def quantize_int8(model: HairTransformer) -> HairTransformer:
 
 
 def to_hairstyle(g: Generated, *, hairstyle_id: str = "generated", source: str = ""):
-    """A :class:`pipeline.records.Hairstyle` of a generated sample (diamond cards)."""
-    from pipeline.records import Hairstyle, Identity
+    """A :class:`pipeline.dataset.records.Hairstyle` of a generated sample (diamond cards)."""
+    from pipeline.dataset.records import Hairstyle, Identity
     from schemas import CardShape
 
     ident = Identity(hairstyle_id, source, "", np.zeros(3), 1.0, "generated")
@@ -373,7 +258,7 @@ def to_hairstyle(g: Generated, *, hairstyle_id: str = "generated", source: str =
 def main(argv: list[str] | None = None) -> int:
     """animehair sample --checkpoint CKPT (--pointcloud F | --shards DIR --id ID) --out OUT.glb"""
     from model import checkpoint
-    from pipeline.export import export_mesh, hairstyle_mesh
+    from pipeline.dataset.export import export_mesh, hairstyle_mesh
 
     ap = argparse.ArgumentParser(prog="animehair sample", description=main.__doc__)
     ap.add_argument("--checkpoint", required=True)
@@ -395,9 +280,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-cache", action="store_true")
     ap.add_argument("--int8", action="store_true", help="int8 linear weights (faster on a CPU)")
     ap.add_argument("--max-tokens", type=int, default=SampleConfig.max_tokens)
-    ap.add_argument(
-        "--best-of", type=int, default=1, help="decode K candidates, keep the nearest the cloud"
-    )
     args = ap.parse_args(argv)
     model, tcfg, _ = checkpoint.load(args.checkpoint)
     if args.int8:
@@ -410,7 +292,6 @@ def main(argv: list[str] | None = None) -> int:
         seed=args.seed,
         use_cache=not args.no_cache,
         max_tokens=args.max_tokens,
-        best_of=args.best_of,
     )
     g = generate(model, torch.from_numpy(cloud)[None], scfg)[0]
     h = to_hairstyle(g)
@@ -433,8 +314,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def write_control_points(h, path: Path) -> Path:
     """The sample as one HAIRSTYLE_SCHEMA row (same schema as the shards)."""
-    from pipeline.io import write_table
-    from pipeline.records import hairstyles_to_table
+    from pipeline.dataset.records import hairstyles_to_table
+    from pipeline.run.io import write_table
 
     return write_table(hairstyles_to_table([h]), path)
 
@@ -458,8 +339,8 @@ def _load_cloud(args, n_points: int) -> np.ndarray:
             if arr.shape[1] == 3:
                 arr = np.concatenate([arr, np.zeros_like(arr)], axis=1)
     else:
-        from pipeline.layout import default_clouds
-        from pipeline.readers import find_cloud
+        from pipeline.dataset.readers import find_cloud
+        from pipeline.run.layout import default_clouds
 
         clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(Path(args.shards))
         arr = find_cloud(clouds, args.id)

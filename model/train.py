@@ -1,7 +1,8 @@
 """Training from curated shards: AdamW, accumulation, bf16 autocast, clipping, DDP, DVCLive.
 
-animehair train --config tiny --shards data/shards --pointclouds data/pointclouds --out models/tiny
-torchrun --nproc-per-node 8 -m model.train --config paper ...     # DDP (nccl on GPUs)
+animehair train --config cpu_tiny --shards data/shards --pointclouds data/pointclouds \
+    --out models/tiny
+torchrun --nproc-per-node 8 -m model.train --config gpu_large ...     # DDP (nccl on GPUs)
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ from model.config import TrainConfig, load_config
 from model.data import ShardDataset, bucketed
 from model.network import Batch, HairTransformer, LossWeights, parameter_count
 from model.tokenizer import POINT
-from pipeline.layout import default_clouds, metrics_path, model_path
-from pipeline.params import load_params
+from pipeline.run.layout import default_clouds, metrics_path, model_path
+from pipeline.run.params import load_params
 
 log = logging.getLogger(__name__)
 
@@ -71,8 +72,8 @@ def bound_heap() -> None:
 
     glibc raises its mmap threshold as big blocks are freed, after which the activations of
     each batch (their sizes change with the sequence lengths) are carved from the heap and
-    fragment it: measured on the small preset, 3.0 GB resident after a dozen steps and
-    9 GB after some hundreds. A fixed 1 MiB threshold keeps them mmapped: 1.2 GB.
+    fragment it, and the resident memory grows step after step. A fixed 1 MiB threshold
+    keeps them mmapped, and the memory bounded.
     """
     import ctypes
 
@@ -86,7 +87,7 @@ def bound_heap() -> None:
 
 
 def loss_weights(cfg: TrainConfig) -> LossWeights:
-    return LossWeights(cfg.mos_pos_weight, cfg.eos_pos_weight, cfg.label_sigma)
+    return LossWeights(cfg.mos_pos_weight, cfg.eos_pos_weight)
 
 
 def lr_at(step: int, cfg: TrainConfig, progress: float | None = None) -> float:
@@ -161,15 +162,6 @@ def train(
         opt_state = checkpoint.optimizer_path(resume)
         if opt_state.exists():
             opt.load_state_dict(torch.load(opt_state, map_location=device)["optimizer"])
-    # the weights validated and saved: an exponential moving average of the trained ones
-    # (``ema_decay``), else the trained ones themselves. A resumed run starts both from
-    # the checkpoint's weights
-    ema = None
-    if cfg.ema_decay:
-        ema = torch.optim.swa_utils.AveragedModel(
-            model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.ema_decay)
-        )
-    kept = model if ema is None else ema.module
     ddp = model
     if world > 1:
         ddp = torch.nn.parallel.DistributedDataParallel(
@@ -184,9 +176,6 @@ def train(
         seed=cfg.seed,
         rank=rank,
         world=world,
-        restart_prob=cfg.restart_prob,
-        augment_scale=cfg.augment_scale,
-        foreign_first_card=cfg.foreign_first_card,
     )
     val_ds = ShardDataset.of_model(
         shards, pointclouds, cfg.model, "val", seed=cfg.seed + 1, shuffle=False
@@ -238,8 +227,6 @@ def train(
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip))
         opt.step()
         opt.zero_grad(set_to_none=True)
-        if ema is not None:
-            ema.update_parameters(model)
         rate = tokens / (time.perf_counter() - t0)
         bar.set_postfix(loss=f"{loss_acc:.3f}", tok_s=f"{rate:.0f}")
         row = {
@@ -254,7 +241,7 @@ def train(
         }
         last = step + 1 == n_steps or (budget is not None and row["seconds"] >= budget)
         if val and ((step + 1) % cfg.eval_every == 0 or last or step == start):
-            row.update({f"val_{k}": v for k, v in evaluate_loss(kept, val, cfg, device).items()})
+            row.update({f"val_{k}": v for k, v in evaluate_loss(model, val, cfg, device).items()})
         history.append(row)
         if live is not None:
             for k, v in row.items():
@@ -264,7 +251,7 @@ def train(
                     )
             live.next_step()
         if rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or last):
-            checkpoint.save(model_path(out), kept, cfg, step=step + 1, optimizer=opt)
+            checkpoint.save(model_path(out), model, cfg, step=step + 1, optimizer=opt)
         if last:
             break
     if rank == 0 and history:
@@ -275,7 +262,7 @@ def train(
             "train_ce": history[-1]["train_ce"],
             "tokens_per_s": history[-1]["tokens_per_s"],
             "seconds": history[-1]["seconds"],
-            "parameters": parameter_count(kept),
+            "parameters": parameter_count(model),
         }
         if vals:
             metrics.update(
@@ -299,7 +286,11 @@ def train(
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="animehair train", description=__doc__)
-    ap.add_argument("--config", default="tiny", help="preset (tiny, paper) or a YAML/JSON file")
+    ap.add_argument(
+        "--config",
+        default="cpu_tiny",
+        help="preset (cpu_tiny, cpu_small, gpu_large) or a YAML/JSON file",
+    )
     ap.add_argument("--shards", required=True, help="shards folder (OUT or OUT/shards)")
     ap.add_argument("--pointclouds", help="point-cloud folder (default: beside the shards)")
     ap.add_argument("--out", required=True)

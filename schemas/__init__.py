@@ -81,7 +81,7 @@ _f32_list = pa.list_(pa.float32())
 _i32_list = pa.list_(pa.int32())
 
 #: identity of a hairstyle, carried by every per-hairstyle artifact
-#: where a hairstyle comes from and under which terms (pipeline/provenance.py); the
+#: where a hairstyle comes from and under which terms (pipeline/formats/provenance.py); the
 #: permissions are true, false or null (the file does not say)
 PROVENANCE_FIELDS = [
     pa.field("title", pa.string()),

@@ -16,9 +16,16 @@ from pathlib import Path
 import numpy as np
 
 import schemas
-from pipeline import records as rec
-from pipeline.claims import geometry_key
-from pipeline.gltf import (
+from pipeline.dataset import records as rec
+from pipeline.dataset.records import (
+    HairMesh,
+    Identity,
+    Rejected,
+    empty_stats,
+    hairstyle_id,
+    placeholder_identity,
+)
+from pipeline.formats.gltf import (
     MODE_TRIANGLES,
     Document,
     GltfError,
@@ -29,18 +36,11 @@ from pipeline.gltf import (
     vrm_version,
     world_matrices,
 )
-from pipeline.io import sha256_bytes
-from pipeline.params import ExtractParams, LicenseParams, Params
-from pipeline.provenance import UNKNOWN, Provenance, license_refusal, read_provenance
-from pipeline.records import (
-    HairMesh,
-    Identity,
-    Rejected,
-    empty_stats,
-    hairstyle_id,
-    placeholder_identity,
-)
-from pipeline.runner import SourceFile, StageSpec, run_stage
+from pipeline.formats.provenance import UNKNOWN, Provenance, license_refusal, read_provenance
+from pipeline.run.claims import geometry_key
+from pipeline.run.io import sha256_bytes
+from pipeline.run.params import ExtractParams, LicenseParams, Params
+from pipeline.run.runner import SourceFile, StageSpec, run_stage
 from schemas import NormSource, Reason
 
 log = logging.getLogger(__name__)
@@ -272,7 +272,7 @@ def extract_file(
 ):
     """One input file -> :class:`HairMesh` or :class:`Rejected`; never raises unless strict.
 
-    ``require``: permissions the file's terms must grant (:mod:`pipeline.provenance`),
+    ``require``: permissions the file's terms must grant (:mod:`pipeline.formats.provenance`),
     else it is rejected with reason ``license`` before any geometry is read.
     """
     path = Path(path)

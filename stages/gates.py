@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 import schemas
-from pipeline import records as rec
-from pipeline.arrays import card_index
-from pipeline.params import GatesParams
-from pipeline.records import Cards, Rejected, with_stats
-from pipeline.runner import StageSpec, run_stage
-from pipeline.shapes import unit_dims
+from pipeline.dataset import records as rec
+from pipeline.dataset.records import Cards, Rejected, with_stats
+from pipeline.geometry.arrays import card_index
+from pipeline.geometry.shapes import unit_dims
+from pipeline.run.params import GatesParams
+from pipeline.run.runner import StageSpec, run_stage
 from schemas import Reason
 
 STAGE = "gates"

@@ -20,8 +20,9 @@ from __future__ import annotations
 import numpy as np
 
 import schemas
-from pipeline import records as rec
-from pipeline.arrays import (
+from pipeline.dataset import records as rec
+from pipeline.dataset.records import HairMesh, Rejected, with_stats
+from pipeline.geometry.arrays import (
     cross_columns,
     least_in_component,
     number_by_least,
@@ -30,9 +31,8 @@ from pipeline.arrays import (
     run_starts,
     sort_by_key,
 )
-from pipeline.params import MergeParams
-from pipeline.records import HairMesh, Rejected, with_stats
-from pipeline.runner import StageSpec, run_stage
+from pipeline.run.params import MergeParams
+from pipeline.run.runner import StageSpec, run_stage
 from schemas import Reason
 
 STAGE = "merge"

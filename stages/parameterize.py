@@ -16,13 +16,13 @@ import functools
 import numpy as np
 
 import schemas
-from pipeline import records as rec
-from pipeline.arrays import card_index, card_offsets
-from pipeline.frames import frames
-from pipeline.params import ParameterizeParams
-from pipeline.records import Cards, Hairstyle, with_stats
-from pipeline.runner import StageSpec, run_stage
-from pipeline.shapes import TRIANGLE_K
+from pipeline.dataset import records as rec
+from pipeline.dataset.records import Cards, Hairstyle, with_stats
+from pipeline.geometry.arrays import card_index, card_offsets
+from pipeline.geometry.frames import frames
+from pipeline.geometry.shapes import TRIANGLE_K
+from pipeline.run.params import ParameterizeParams
+from pipeline.run.runner import StageSpec, run_stage
 from schemas import CardShape
 
 STAGE = "parameterize"

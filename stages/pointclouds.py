@@ -15,14 +15,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from pipeline import arrow
-from pipeline import records as rec
-from pipeline.cards import build_mesh
-from pipeline.executor import map_tasks, task_stream
-from pipeline.io import atomic_path, parquet_options, reset_dir
-from pipeline.layout import cloud_path, shard_files
-from pipeline.params import Params, PointcloudsParams, load_params
-from pipeline.surface import sample_surface, seed_of
+from pipeline.dataset import arrow
+from pipeline.dataset import records as rec
+from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.surface import sample_surface, seed_of
+from pipeline.run.executor import map_tasks, task_stream
+from pipeline.run.io import atomic_path, parquet_options, reset_dir
+from pipeline.run.layout import cloud_path, shard_files
+from pipeline.run.params import Params, PointcloudsParams, load_params
 
 log = logging.getLogger(__name__)
 

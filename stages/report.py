@@ -1,11 +1,11 @@
-"""Report: the HTML page of the shards (:mod:`pipeline.html_report`), for people to browse."""
+"""Report: the HTML page of the shards (:mod:`pipeline.dataset.html_report`)."""
 
 from __future__ import annotations
 
 import logging
 
-from pipeline.html_report import write_report_page
-from pipeline.params import load_params
+from pipeline.dataset.html_report import write_report_page
+from pipeline.run.params import load_params
 
 STAGE = "report"
 

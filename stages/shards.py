@@ -3,13 +3,13 @@
 Output layout (DESIGN section 4)::
 
     OUT/shards/shard-SPLIT-00000.parquet  hairstyles of one split, HAIRSTYLE_SCHEMA, zstd
-    OUT/DATASET.md                   the dataset card (pipeline/dataset_card.py)
+    OUT/DATASET.md                   the dataset card (pipeline/dataset/dataset_card.py)
     OUT/report.parquet               one row per input file
     OUT/metrics.json                 counts by status and reason, shard summary
 
 Two hairstyles whose quantized control points are identical are one hairstyle: the
 first by source path is kept, the others are reported as ``duplicate``. (Exact copies
-never get here: extract's key stops them, pipeline/claims.py.) Splits are a function of
+never get here: extract's key stops them, pipeline/run/claims.py.) Splits are a function of
 that geometry hash, so copies can never straddle train and test.
 """
 
@@ -26,14 +26,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from pipeline import arrow
-from pipeline import records as rec
-from pipeline.dataset_card import write_card
-from pipeline.io import atomic_path, parquet_options, read_report, write_json, write_report
-from pipeline.layout import metrics_path, shard_path, shards_dir, stage_parts
-from pipeline.params import Params, ShardsParams, load_params
-from pipeline.provenance import Provenance
-from pipeline.records import report_row
+from pipeline.dataset import arrow
+from pipeline.dataset import records as rec
+from pipeline.dataset.dataset_card import write_card
+from pipeline.dataset.records import report_row
+from pipeline.formats.provenance import Provenance
+from pipeline.run.io import atomic_path, parquet_options, read_report, write_json, write_report
+from pipeline.run.layout import metrics_path, shard_path, shards_dir, stage_parts
+from pipeline.run.params import Params, ShardsParams, load_params
 from schemas import META_PARAMS_HASH, Reason, Status
 
 log = logging.getLogger(__name__)

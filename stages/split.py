@@ -12,11 +12,11 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 import schemas
-from pipeline import records as rec
-from pipeline.arrays import rank_by_first, sort_by_key, stable_order
-from pipeline.params import SplitParams
-from pipeline.records import Components, HairMesh, with_stats
-from pipeline.runner import StageSpec, run_stage
+from pipeline.dataset import records as rec
+from pipeline.dataset.records import Components, HairMesh, with_stats
+from pipeline.geometry.arrays import rank_by_first, sort_by_key, stable_order
+from pipeline.run.params import SplitParams
+from pipeline.run.runner import StageSpec, run_stage
 
 STAGE = "split"
 

@@ -11,12 +11,12 @@ from __future__ import annotations
 import dataclasses
 
 import schemas
-from pipeline import records as rec
-from pipeline.arrays import card_index
-from pipeline.params import StandardizeParams
-from pipeline.records import Cards
-from pipeline.runner import StageSpec, run_stage
-from pipeline.shapes import triangles_to_diamonds
+from pipeline.dataset import records as rec
+from pipeline.dataset.records import Cards
+from pipeline.geometry.arrays import card_index
+from pipeline.geometry.shapes import triangles_to_diamonds
+from pipeline.run.params import StandardizeParams
+from pipeline.run.runner import StageSpec, run_stage
 
 STAGE = "standardize"
 

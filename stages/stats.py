@@ -1,13 +1,13 @@
-"""Stats: what is in the shards, as DVC metrics and plots (:mod:`pipeline.statistics`)."""
+"""Stats: what is in the shards, as DVC metrics and plots (:mod:`pipeline.dataset.statistics`)."""
 
 from __future__ import annotations
 
 import logging
 
-from pipeline.io import write_json
-from pipeline.layout import report_path
-from pipeline.params import load_params
-from pipeline.statistics import compute_stats, format_table
+from pipeline.dataset.statistics import compute_stats, format_table
+from pipeline.run.io import write_json
+from pipeline.run.layout import report_path
+from pipeline.run.params import load_params
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""Train: the CHARM transformer (tiny preset by default) on the curated shards.
+"""Train: the CHARM transformer (the cpu_tiny preset by default) on the curated shards.
 
 The model code lives in ``model/``; this is the DVC stage's thin entry point.
 """

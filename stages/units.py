@@ -23,11 +23,11 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order
 
 import schemas
-from pipeline import records as rec
-from pipeline.arrays import first_indices, least_in_component, number_by_least, sort_by_key
-from pipeline.params import UnitsParams
-from pipeline.records import Cards, Components, with_stats
-from pipeline.runner import StageSpec, run_stage
+from pipeline.dataset import records as rec
+from pipeline.dataset.records import Cards, Components, with_stats
+from pipeline.geometry.arrays import first_indices, least_in_component, number_by_least, sort_by_key
+from pipeline.run.params import UnitsParams
+from pipeline.run.runner import StageSpec, run_stage
 from schemas import CARD_CAUSES, CardCause
 
 STAGE = "units"

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.params import Params, default_params
+from pipeline.run.params import Params, default_params
 from stages.synthesize import KINDS, synthesize
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,7 +68,7 @@ def corpus(tmp_path_factory, params) -> Path:
 
 @pytest.fixture(scope="session")
 def built(tmp_path_factory, corpus, params) -> Path:
-    from pipeline.build import build
+    from animehair.build import build
 
     out = tmp_path_factory.mktemp("build")
     build(corpus, out, params)

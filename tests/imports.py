@@ -11,7 +11,7 @@ from functools import cache
 from pathlib import Path
 
 #: the project's packages (folders at the root with an __init__.py)
-PACKAGES = ("schemas", "pipeline", "stages", "model")
+PACKAGES = ("schemas", "pipeline", "stages", "model", "animehair")
 
 
 def module_file(root: Path, module: str) -> Path | None:

@@ -10,9 +10,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import trimesh
 
-from pipeline.cli import main
-from pipeline.io import read_report
-from pipeline.layout import stage_parts
+from animehair.cli import main
+from pipeline.run.io import read_report
+from pipeline.run.layout import stage_parts
 
 BIN = Path(sys.executable).parent
 

@@ -52,10 +52,10 @@ def test_every_stage_depends_on_the_code_it_runs():
 
 def test_a_missing_dep_is_found():
     dvc = yaml.safe_load((REPO / "dvc.yaml").read_text())
-    dvc["stages"]["merge"]["deps"].remove("pipeline/records.py")
+    dvc["stages"]["merge"]["deps"].remove("pipeline/dataset/records.py")
     dvc["stages"]["train"]["deps"].remove("model/")
     found = missing_deps(REPO, dvc)
-    assert found["merge"] == ["pipeline/records.py"]
+    assert found["merge"] == ["pipeline/dataset/records.py"]
     assert "model/train.py" in found["train"] and "model/network.py" in found["train"]
 
 

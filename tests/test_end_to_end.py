@@ -14,8 +14,8 @@ import pyarrow.parquet as pq
 import pytest
 
 import schemas
-from pipeline.build import build
-from pipeline.layout import shard_files
+from animehair.build import build
+from pipeline.run.layout import shard_files
 from stages.pointclouds import build_pointclouds
 from tests.truth import card_errors, load_truths, read_shards
 

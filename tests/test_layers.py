@@ -1,12 +1,12 @@
-"""Imports point one way (DESIGN section 2): schemas <- library <- stages, model <- entry points.
+"""Imports point one way (docs/architecture.md): schemas <- pipeline <- stages, model <- animehair.
 
 - ``schemas`` imports no project module;
-- the library (``pipeline.*`` but the entry points) imports only schemas and itself;
+- the library (``pipeline.*``) imports only schemas and itself;
 - a stage (``stages.<name>``, a package counting as one stage) imports schemas, the
   library and itself, never another stage and never ``model`` (except ``stages.train``
   and ``stages.evaluate``, which call into the model);
 - ``model`` imports schemas, the library and itself, never a stage;
-- the entry points (``pipeline.cli``, ``pipeline.build``) may import anything.
+- the entry points (``animehair.*``) may import anything.
 
 Every import counts, function-local ones too.
 """
@@ -20,15 +20,14 @@ import pytest
 from tests.conftest import REPO
 from tests.imports import direct_imports, project_modules
 
-ENTRY_POINTS = ("pipeline.cli", "pipeline.build")
 #: stages that are the model's DVC stages
 MODEL_STAGES = ("stages.train", "stages.evaluate")
 
 
 def layer(module: str) -> str:
-    if module in ENTRY_POINTS:
-        return "entry"
     top = module.split(".")[0]
+    if top == "animehair":
+        return "entry"
     if top == "pipeline":
         return "library"
     return top  # schemas, stages, model
@@ -78,8 +77,11 @@ def test_imports_point_one_way():
 
 def test_package_inits_of_the_layers_hold_no_code():
     """Empty package inits run nothing, so no stage needs them as a DVC dep."""
-    for pkg in ("pipeline", "stages", "model"):
-        assert (REPO / pkg / "__init__.py").read_text().strip() == "", pkg
+    inits = [REPO / pkg / "__init__.py" for pkg in ("animehair", "pipeline", "stages", "model")]
+    inits += sorted((REPO / "pipeline").glob("*/__init__.py"))
+    assert len(inits) > 4
+    for init in inits:
+        assert init.read_text().strip() == "", init
 
 
 def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
@@ -87,7 +89,7 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
         path = tmp_path / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text)
-    for pkg in ("schemas", "pipeline", "stages", "model"):
+    for pkg in ("schemas", "pipeline", "stages", "model", "animehair"):
         (tmp_path / pkg).mkdir(exist_ok=True)
         (tmp_path / pkg / "__init__.py").touch()
     return tmp_path
@@ -135,7 +137,7 @@ def test_allowed_imports_are_not_flagged(tmp_path):
     root = _tree(
         tmp_path,
         {
-            "pipeline/cli.py": "import stages.a\nimport model.m\n",
+            "animehair/cli.py": "import stages.a\nimport model.m\n",
             "stages/a.py": "import pipeline.lib\nimport schemas\n",
             "stages/train.py": "from model.m import x\n",
             "stages/pkg/__init__.py": "from stages.pkg import part\n",

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import schemas
-from pipeline.cli import main
+from animehair.cli import main
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 #: the flags a headless run on a closed network needs (no sync, updates or QUIC)

@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 
 import schemas
-from pipeline.io import write_report
+from pipeline.run.io import write_report
 
 
 def test_every_reason_and_cause_is_listed():

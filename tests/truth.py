@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 import schemas
-from pipeline import records as rec
+from pipeline.dataset import records as rec
 
 
 def load_truths(corpus: Path) -> dict[str, dict]:

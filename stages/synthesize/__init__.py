@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.executor import map_tasks
-from pipeline.params import ExecutionParams, GatesParams, Params, SynthesizeParams, load_params
+from pipeline.run.executor import map_tasks
+from pipeline.run.params import ExecutionParams, GatesParams, Params, SynthesizeParams, load_params
 from schemas import Reason, Status
 from stages.synthesize.defects import KINDS, Kind, apply_defects, break_topology
 from stages.synthesize.design import (

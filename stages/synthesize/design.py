@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline import libm
+from pipeline.geometry import libm
 
 #: reference body height (metres) of the VRoid-like skeleton below
 BODY_HEIGHT = 1.6

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.params import GatesParams
-from pipeline.shapes import DIAMOND_K
+from pipeline.geometry.shapes import DIAMOND_K
+from pipeline.run.params import GatesParams
 from schemas import CardShape, Reason, Status
 from stages.synthesize.design import CardDesign, Character
 from stages.synthesize.tubes import HairBuild

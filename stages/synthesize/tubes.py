@@ -1,7 +1,7 @@
 """Cards as tubes: the designed control points through the inverse, then glTF's seams.
 
 The tubes come from the same inverse the pipeline checks against
-(:func:`pipeline.cards.build_mesh`), so the truth's control points are exactly
+(:func:`pipeline.geometry.cards.build_mesh`), so the truth's control points are exactly
 recoverable; cards of a bundle share one tip vertex; ring slot 0 is duplicated where a
 face wraps round, as glTF exports split vertices along UV seams.
 """
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.arrays import card_offsets
-from pipeline.cards import build_mesh
+from pipeline.geometry.arrays import card_offsets
+from pipeline.geometry.cards import build_mesh
 from stages.synthesize.design import DESIGN_SCALE, CardDesign
 
 

@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from pipeline import libm
-from pipeline.glb import GlbWriter
-from pipeline.gltf import node_matrix
+from pipeline.formats.glb import GlbWriter
+from pipeline.formats.gltf import node_matrix
+from pipeline.geometry import libm
 from stages.synthesize.design import BODY_HEIGHT, HEAD_CENTER, HEAD_RADIUS, SKELETON, Character
 
 BODY_NAME = "N00_000_00_Body_00_SKIN"
@@ -28,7 +28,7 @@ HAIR_MATERIALS = [f"N00_000_Hair_00_HAIR_0{i} (Instance)" for i in (1, 2, 3)]
 
 def _cylinder(radius: float, height: float, sections: int) -> tuple[np.ndarray, np.ndarray]:
     """A closed cylinder along z, centred on the origin, faces wound outwards. Its ring
-    comes from :mod:`pipeline.libm`, not numpy's trigonometry (trimesh's cylinder uses
+    comes from :mod:`pipeline.geometry.libm`, not numpy's trigonometry (trimesh's cylinder uses
     numpy's, whose last bits depend on the CPU)."""
     ang = 2.0 * np.pi * np.arange(sections) / sections
     ring = np.column_stack([radius * libm.cos(ang), radius * libm.sin(ang)])
@@ -57,7 +57,7 @@ def _cylinder(radius: float, height: float, sections: int) -> tuple[np.ndarray, 
 
 def body_mesh(scale: float) -> tuple[np.ndarray, np.ndarray]:
     """A T-posed body (head, torso, arms, legs, feet, neck) of boxes, cylinders and an
-    icosphere, in metres; exact arithmetic and :mod:`pipeline.libm` only, so that its
+    icosphere, in metres; exact arithmetic and :mod:`pipeline.geometry.libm` only, so that its
     bytes are the same on every CPU."""
     import trimesh
 
@@ -263,7 +263,7 @@ def _translation(t: np.ndarray) -> np.ndarray:
 
 def retexture(data: bytes, *, seed) -> bytes:
     """Same GLB with other texture bytes (a recoloured character)."""
-    from pipeline.gltf import load_document
+    from pipeline.formats.gltf import load_document
 
     doc = load_document("x.glb", data)
     view = doc.json["bufferViews"][doc.json["images"][0]["bufferView"]]

@@ -1,5 +1,4 @@
-"""The per-stage benchmark runs end to end, and its allocator comparison shows what the
-settings are for: no page faults per hairstyle once the heap has grown (issue 12)."""
+"""The per-stage benchmark runs end to end and prints its tables and baselines."""
 
 from __future__ import annotations
 
@@ -15,7 +14,7 @@ REAL_VROID = ROOT.parent / "shared" / "real-vroid"
 
 
 @pytest.mark.skipif(not REAL_VROID.exists(), reason="../shared/real-vroid is absent")
-def test_the_tables_and_the_allocator_settings_page_faults():
+def test_the_tables_and_baselines():
     run = subprocess.run(
         [sys.executable, "-m", "benchmarks.geometry", "--n", "2", "--runs", "1"],
         cwd=ROOT,
@@ -25,15 +24,12 @@ def test_the_tables_and_the_allocator_settings_page_faults():
     )
     assert run.returncode == 0, run.stderr[-2000:]
     out = run.stdout
-    for label in ("real files, glibc's default allocator", "real VRoid files", "generated"):
+    for label in ("real VRoid files", "generated"):
         assert label in out, out
     stages = ("extract", "merge", "split", "units", "gates", "standardize", "parameterize")
     for stage in stages:
-        assert len(re.findall(rf"^  {stage} +[0-9.]+ ms", out, re.M)) == 3, out
+        assert len(re.findall(rf"^  {stage} +[0-9.]+ ms", out, re.M)) == 2, out
     faults = [int(f) for f in re.findall(r"page faults ([0-9]+) per hairstyle", out)]
-    assert len(faults) == 3, out
-    if "allocator settings (applied)" in out:  # glibc: mallopt took the settings
-        default, tuned = faults[0], faults[1]
-        assert tuned < default, out
+    assert len(faults) == 2, out
     assert re.search(r"merge: ours [0-9.]+ ms; pymeshlab [0-9.]+ ms", out), out
     assert re.search(r"the official preprocessing: 0.85 s per real file -> [0-9]+x", out), out

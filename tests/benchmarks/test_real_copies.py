@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import schemas
+from animehair.build import build
 from benchmarks.common import warped_copy
-from pipeline.build import build
-from pipeline.layout import report_path
+from pipeline.run.layout import report_path
 from tests.conftest import in_process, small_params
 
 

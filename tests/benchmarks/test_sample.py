@@ -7,14 +7,14 @@ import torch
 from torch import nn
 
 from benchmarks.sample import kv_floats, step_weights
-from model.config import tiny
+from model.config import cpu_tiny
 from model.network import HairTransformer
 from model.tokenizer import POINT
 
 
 def test_step_weights_are_those_of_the_layers_one_decoding_step_runs():
     torch.manual_seed(0)
-    model = HairTransformer(tiny().model).eval()
+    model = HairTransformer(cpu_tiny().model).eval()
     cloud = torch.randn(1, 64, 6)
     ran: set[nn.Module] = set()
     with torch.inference_mode():
@@ -38,7 +38,7 @@ def test_step_weights_are_those_of_the_layers_one_decoding_step_runs():
 
 def test_kv_floats_are_the_mean_keys_and_values_each_step_attends_over():
     torch.manual_seed(0)
-    cfg = tiny().model
+    cfg = cpu_tiny().model
     model = HairTransformer(cfg).eval()
     n_tokens = 9
     read = []

@@ -6,8 +6,8 @@ import numpy as np
 
 from model.baselines import SEARCH_POINTS, train_pool
 from model.metrics import chamfer, subsample
-from pipeline.layout import POINTCLOUDS_DIR
-from pipeline.readers import find_cloud, iter_hairstyles
+from pipeline.dataset.readers import find_cloud, iter_hairstyles
+from pipeline.run.layout import POINTCLOUDS_DIR
 
 
 def test_draws_are_distinct_training_hairstyles_and_the_first_is_the_single_draw(built):

@@ -14,21 +14,21 @@ import numpy as np
 import pytest
 import torch
 
+from animehair.build import build
 from model import checkpoint
 from model.config import load_config
 from model.metrics import chamfer
 from model.network import HairTransformer
 from model.sample import SampleConfig, generate, to_hairstyle
 from model.train import train
-from pipeline.build import build
-from pipeline.cards import build_mesh
-from pipeline.layout import POINTCLOUDS_DIR, model_path
-from pipeline.readers import find_cloud, iter_hairstyles
-from pipeline.surface import sample_points
+from pipeline.dataset.readers import find_cloud, iter_hairstyles
+from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.surface import sample_points
+from pipeline.run.layout import POINTCLOUDS_DIR, model_path
 from stages.synthesize import Kind, synthesize
 from tests.conftest import small_params
 
-#: optimizer steps of the tiny preset that memorize four short hairstyles: 4.5 min on a
+#: optimizer steps of the cpu_tiny preset that memorize four short hairstyles: 4.5 min on a
 #: 2-core AMD EPYC at 5,300 tokens/s. There, train CE is 0.05 at step 250 (0.002 at 250 of
 #: a 500-step run, whose cosine decays later), and greedy sampling gives the same card
 #: counts (the true ones) and Chamfer distances (0.0040-0.0043, every digit) as after 500
@@ -83,7 +83,7 @@ def _regenerate(model, root, n_points):
 @pytest.mark.slow
 def test_memorizes_four_hairstyles_then_regenerates_them(tmp_path):
     root = _four_smallest(tmp_path)
-    cfg = load_config("tiny", {"max_steps": STEPS})
+    cfg = load_config("cpu_tiny", {"max_steps": STEPS})
     torch.manual_seed(0)
     untrained = _regenerate(HairTransformer(cfg.model), root, cfg.model.condition.n_points)
     assert all(d >= 0.1 for _, _, d in untrained), [d for _, _, d in untrained]

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from model import checkpoint
-from model.config import tiny
+from model.config import cpu_tiny
 from model.data import Sample, collate
 from model.network import HairTransformer, LossWeights, card_structure, parameter_count
 from model.tokenizer import (
@@ -31,7 +31,7 @@ W = LossWeights(mos_pos_weight=40.0, eos_pos_weight=2000.0)
 
 def _samples(n=2, seed=0, n_points=64):
     rng = np.random.default_rng(seed)
-    cfg = tiny().model
+    cfg = cpu_tiny().model
     out = []
     for i in range(n):
         lens = rng.integers(3, 8, size=rng.integers(2, 4))
@@ -44,7 +44,7 @@ def _samples(n=2, seed=0, n_points=64):
 
 def _model(seed=0):
     torch.manual_seed(seed)
-    return HairTransformer(tiny().model).eval()
+    return HairTransformer(cpu_tiny().model).eval()
 
 
 def test_attention_is_causal():
@@ -89,7 +89,7 @@ def test_padding_does_not_change_the_loss_of_a_sample():
 
 def test_one_batch_overfits():
     torch.manual_seed(0)
-    model = HairTransformer(tiny().model)
+    model = HairTransformer(cpu_tiny().model)
     batch = collate(_samples(2, seed=3))
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     first = None
@@ -104,7 +104,7 @@ def test_one_batch_overfits():
 
 def test_checkpoint_round_trip(tmp_path):
     model = _model(seed=5)
-    cfg = tiny()
+    cfg = cpu_tiny()
     path = checkpoint.save(tmp_path / "m.safetensors", model, cfg, step=7)
     again, cfg2, step = checkpoint.load(path)
     again.eval()
@@ -117,7 +117,7 @@ def test_checkpoint_round_trip(tmp_path):
 def test_the_same_weights_give_the_same_checkpoint_bytes(tmp_path):
     """safetensors writes its metadata in a hash map's order, new at every call: without
     the sorted header, DVC saw a new model after every retraining of the same weights."""
-    model, cfg = _model(seed=5), tiny()
+    model, cfg = _model(seed=5), cpu_tiny()
     extra = {"note": "é", "n": 1}  # a non-ASCII value goes through the header as written
     paths = [
         checkpoint.save(tmp_path / f"m{i}.safetensors", model, cfg, step=7, extra=extra)
@@ -138,9 +138,9 @@ def test_the_same_weights_give_the_same_checkpoint_bytes(tmp_path):
 
 
 def test_paper_config_size():
-    from model.config import paper
+    from model.config import gpu_large
 
-    model = HairTransformer(paper().model)
+    model = HairTransformer(gpu_large().model)
     n = parameter_count(model)
     blocks = sum(parameter_count(b) for b in model.blocks)
     assert 40e6 < blocks < 45e6  # 6 layers x 768 hidden
@@ -156,7 +156,7 @@ def test_pretrained_encoder_weights_load_from_a_local_file(tmp_path):
     src = _model(seed=9)
     path = tmp_path / "encoder.safetensors"
     save_file({k: v.contiguous() for k, v in src.condition.state_dict().items()}, str(path))
-    cfg = tiny().model
+    cfg = cpu_tiny().model
     cfg = dataclasses.replace(
         cfg, condition=dataclasses.replace(cfg.condition, pretrained=str(path))
     )
@@ -186,59 +186,9 @@ def test_card_structure_counts_points_within_cards_and_cards_before():
     assert number.tolist() == [[0, 0, 0, 0, 1, 1, 1, 1, 1]]
 
 
-def test_neighbour_features_are_the_offsets_and_normals_of_the_nearest_cloud_points():
-    import dataclasses
-
-    from model.network import LOCAL_SCALE
-    from model.tokenizer import decode_points, encode_points
-
-    cfg = dataclasses.replace(tiny().model, local_neighbours=2)
-    model = HairTransformer(cfg).eval()
-    tok = cfg.tokenizer
-    levels = torch.from_numpy(
-        encode_points(np.array([[0.0, 0.2, 0.0]]), np.array([0.01]), np.array([0.01]), tok)
-    )[None]  # (1, 1, 5)
-    centre = decode_points(levels[0].numpy(), tok)[0, :3]
-    cloud = torch.tensor(
-        [[[1, 1, 1, 0, 0, 1], [0, 0.25, 0, 1, 0, 0], [0, 0.21, 0, 0, 1, 0], [0.5, 0, 0, 0, 0, 1]]],
-        dtype=torch.float32,
-    )
-    feats = model.neighbour_features(levels, cloud)[0, 0].numpy()
-    near = cloud[0, [2, 1]].numpy()  # 0.01 then 0.05 above the point
-    want = np.concatenate([(near[:, :3] - centre) * LOCAL_SCALE, near[:, 3:]], axis=1).ravel()
-    np.testing.assert_allclose(feats, want, atol=1e-5)
-    # only point tokens get them: the embeddings of SOS / MOS do not depend on the cloud
-    kind = torch.tensor([[SOS, POINT, MOS]])
-    lv = levels.expand(1, 3, 5).clone()
-    moved = cloud.clone()
-    moved[..., :3] += 0.1
-    a = model.embed_tokens(kind, lv, cloud=cloud)
-    b = model.embed_tokens(kind, lv, cloud=moved)
-    torch.testing.assert_close(a[:, [0, 2]], b[:, [0, 2]])
-    assert not torch.allclose(a[:, 1], b[:, 1])
-
-
-def test_condition_dropout_trains_the_null_condition_in_place_of_the_cloud():
-    torch.manual_seed(0)
-    cfg = dataclasses.replace(tiny().model, condition_dropout=1.0)
-    model = HairTransformer(cfg).train()
-    batch = collate(_samples(2))
-    other = collate(_samples(2))
-    other.cloud = torch.randn_like(other.cloud)
-    # every condition dropped: the loss does not depend on the clouds ...
-    _, a = model(batch, W)
-    _, b = model(other, W)
-    torch.testing.assert_close(a, b)
-    a.backward()
-    assert model.null_cond.grad.abs().sum() > 0 and model.null_glob.grad.abs().sum() > 0
-    # ... and in evaluation every hairstyle has its own again
-    model.eval()
-    assert not torch.allclose(model(batch, W)[1], model(other, W)[1])
-
-
 def test_silhouettes_are_the_clouds_occupancy_seen_along_each_axis_in_runs_of_levels():
     g = 16  # every interval junction of x, y and z is a cell boundary at 16
-    cfg = dataclasses.replace(tiny().model, silhouettes=g)
+    cfg = dataclasses.replace(cpu_tiny().model, silhouettes=g)
     torch.manual_seed(0)
     model = HairTransformer(cfg).train()
     n_levels = cfg.tokenizer.n_levels[:3]
@@ -281,49 +231,9 @@ def test_silhouettes_are_the_clouds_occupancy_seen_along_each_axis_in_runs_of_le
 def test_a_checkpoint_config_with_a_removed_option_loads_only_when_it_was_off():
     from model.config import ModelConfig
 
-    d = tiny().model.to_dict()
-    assert ModelConfig.from_dict({**d, "root_pointer": False}) == tiny().model
+    d = cpu_tiny().model.to_dict()
+    assert ModelConfig.from_dict({**d, "root_pointer": False}) == cpu_tiny().model
     with pytest.raises(ValueError, match="cloud_grid"):
         ModelConfig.from_dict({**d, "cloud_grid": 8})
 
 
-def test_a_restart_keeps_the_positions_and_card_numbers_of_the_whole_sequence():
-    """restart_prob: SOS, then card 2 onwards, embedded as in the whole sequence."""
-    from model.data import restart_at
-
-    rng = np.random.default_rng(4)
-    cfg = tiny().model
-    lens = np.array([5, 7, 4, 6])
-    levels = np.stack([rng.integers(0, m, lens.sum()) for m in cfg.tokenizer.n_levels], 1)
-    seq = build_sequence(levels, lens, cfg.tokenizer)
-    cut, skipped = restart_at(seq, 2)
-    # SOS, then the third card's 4 points, MOS, the last card's 6 points, EOS
-    assert cut.kind.tolist() == [SOS] + [POINT] * 4 + [MOS] + [POINT] * 6 + [EOS]
-    assert skipped == 5 + 1 + 7 + 1
-    np.testing.assert_array_equal(cut.levels[1:], seq.levels[skipped + 1 :])
-    cloud = rng.normal(size=(64, 6)).astype(np.float32)
-    whole = collate([Sample("a", seq, cloud)])
-    part = collate([Sample("a", cut, cloud, skipped, 2)])
-    assert part.skipped.tolist() == [skipped] and part.first_card.tolist() == [2]
-    model = _model()
-    with torch.no_grad():
-        e_whole = model.embed_tokens(whole.kind, whole.levels)
-        e_part = model.embed_tokens(part.kind, part.levels, restart=(part.skipped, part.first_card))
-    torch.testing.assert_close(e_part[0, 1:], e_whole[0, skipped + 1 :])
-    # the SOS of a restart names the card whose root it predicts
-    assert not torch.allclose(e_part[0, 0], e_whole[0, 0])
-    # and a batch of whole sequences carries no restart
-    assert whole.skipped is None and whole.first_card is None
-    logits, loss = model(part, W)
-    assert torch.isfinite(loss)
-    # padded beside a longer sequence, a restart of a hairstyle of the longest length the
-    # tokenizer allows: its padding keeps its own positions, inside the embedding table
-    short = dataclasses.replace(
-        cfg, tokenizer=dataclasses.replace(cfg.tokenizer, max_length=len(seq))
-    )
-    torch.manual_seed(0)
-    tight = HairTransformer(short).eval()
-    mixed = collate([Sample("a", cut, cloud, skipped, 2), Sample("b", seq, cloud)])
-    assert mixed.kind.shape[1] == len(seq) and mixed.skipped.tolist() == [skipped, 0]
-    logits, loss = tight(mixed, W)
-    assert torch.isfinite(loss)

@@ -13,6 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
+from animehair.build import chain
 from model.sample import SampleConfig, generate
 from model.tokenizer import (
     EOS,
@@ -23,13 +24,12 @@ from model.tokenizer import (
     decode_points,
     encode_points,
 )
-from pipeline.build import chain
-from pipeline.io import input_files
-from pipeline.layout import default_clouds
-from pipeline.params import default_params
-from pipeline.readers import find_cloud, iter_hairstyles
-from pipeline.records import Rejected
-from pipeline.runner import SourceFile, apply_chain
+from pipeline.dataset.readers import find_cloud, iter_hairstyles
+from pipeline.dataset.records import Rejected
+from pipeline.run.io import input_files
+from pipeline.run.layout import default_clouds
+from pipeline.run.params import default_params
+from pipeline.run.runner import SourceFile, apply_chain
 
 #: a logit far beyond any threshold
 SURE = 30.0

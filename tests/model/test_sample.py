@@ -10,14 +10,11 @@ import pytest
 import torch
 import trimesh
 
-from model.config import tiny
+from model.config import cpu_tiny
 from model.network import HairTransformer
 from model.sample import (
-    Guided,
     SampleConfig,
-    _decode_batch,
     card_prefix,
-    cloud_fit,
     generate,
     root_candidates,
 )
@@ -33,13 +30,10 @@ from model.tokenizer import (
 TOK = TokenizerConfig()
 
 
-@pytest.mark.parametrize(("local_neighbours", "cascade"), [(0, False), (8, False), (0, True)])
-def test_cached_equals_uncached_at_temperature_zero(local_neighbours, cascade):
+@pytest.mark.parametrize("silhouettes", [0, 16])
+def test_cached_equals_uncached_at_temperature_zero(silhouettes):
     torch.manual_seed(0)
-    model_cfg = dataclasses.replace(
-        tiny().model, local_neighbours=local_neighbours, position_cascade=cascade
-    )
-    model = HairTransformer(model_cfg).eval()
+    model = HairTransformer(dataclasses.replace(cpu_tiny().model, silhouettes=silhouettes)).eval()
     cloud = torch.randn(2, 64, 6)
     cfg = SampleConfig(temperature=0.0, max_tokens=40, root_check=False)
     a = generate(model, cloud, cfg)
@@ -53,7 +47,7 @@ class Scripted(HairTransformer):
     """The real decoding interface with scripted heads: f carries the step number."""
 
     def __init__(self, *, path, mos_at=(), eos_from=None):
-        super().__init__(tiny().model)
+        super().__init__(cpu_tiny().model)
         self.path, self.mos_at, self.eos_from = path, set(mos_at), eos_from
 
     def start(self, cloud, *, use_cache=True, capacity=None):
@@ -179,12 +173,12 @@ def test_length_normalization():
 
 
 def test_sample_and_evaluate_cli(built, tmp_path):
+    from animehair.cli import main
     from model import checkpoint
-    from pipeline.cli import main
 
     torch.manual_seed(0)
     ckpt = checkpoint.save(
-        tmp_path / "m.safetensors", HairTransformer(tiny().model), tiny(), step=0
+        tmp_path / "m.safetensors", HairTransformer(cpu_tiny().model), cpu_tiny(), step=0
     )
     import pyarrow.parquet as pq
 
@@ -250,10 +244,10 @@ def test_evaluate_draws_the_baselines_from_another_build(built, real_vroid, para
     baselines are that build's training hairstyles, the reference the real file's mesh."""
     import pyarrow.parquet as pq
 
+    from animehair.build import build
+    from animehair.cli import main
     from model import checkpoint
-    from pipeline.build import build
-    from pipeline.cli import main
-    from pipeline.readers import iter_hairstyles
+    from pipeline.dataset.readers import iter_hairstyles
 
     real = tmp_path / "real"
     build(real_vroid, real, params.replace(shards={"test_size": 4, "val_size": 0}))
@@ -261,7 +255,7 @@ def test_evaluate_draws_the_baselines_from_another_build(built, real_vroid, para
     assert tests == ["hair_Vita.vrm"]  # the one real file the recall gate lets through
     torch.manual_seed(0)
     ckpt = checkpoint.save(
-        tmp_path / "m.safetensors", HairTransformer(tiny().model), tiny(), step=0
+        tmp_path / "m.safetensors", HairTransformer(cpu_tiny().model), cpu_tiny(), step=0
     )
     ev = tmp_path / "ev"
     argv = ["evaluate", "--checkpoint", str(ckpt), "--shards", str(real / "shards")]
@@ -280,7 +274,7 @@ def test_evaluate_draws_the_baselines_from_another_build(built, real_vroid, para
 
 def _guided_model() -> HairTransformer:
     torch.manual_seed(0)
-    cfg = dataclasses.replace(tiny().model, condition_dropout=0.1)
+    cfg = dataclasses.replace(cpu_tiny().model, condition_dropout=0.1)
     model = HairTransformer(cfg).eval()
     with torch.no_grad():  # a null condition unlike any cloud's (it starts at zero)
         model.null_cond.normal_(std=1.0)
@@ -288,35 +282,9 @@ def _guided_model() -> HairTransformer:
     return model
 
 
-def test_guidance_one_is_the_conditional_model_and_zero_the_null_one():
-    model = _guided_model()
-    cloud = torch.randn(2, 64, 6)
-    cfg = SampleConfig(temperature=0.0, max_tokens=40, root_check=False)
-    plain = generate(model, cloud, cfg)
-    # the wrapper at scale 1 runs both halves and mixes them: the same tokens
-    one = generate(Guided(model, 1.0), cloud, cfg)
-    # scale 0 is the model under the null condition alone, whatever the cloud
-    zero = generate(Guided(model, 0.0), cloud, cfg)
-    null_a = generate(Guided(model, 0.0), torch.randn(2, 64, 6), cfg)
-    for p, o in zip(plain, one, strict=True):
-        np.testing.assert_array_equal(p.points, o.points)
-    for z, n in zip(zero, null_a, strict=True):
-        np.testing.assert_array_equal(z.points, n.points)
-    assert any(
-        len(p.points) != len(z.points) or not np.array_equal(p.points, z.points)
-        for p, z in zip(plain, zero, strict=True)
-    )
-
-
-def test_guidance_needs_condition_dropout():
-    model = HairTransformer(tiny().model).eval()
-    with pytest.raises(ValueError, match="condition_dropout"):
-        generate(model, torch.randn(1, 64, 6), SampleConfig(guidance=2.0, max_tokens=8))
-
-
 def test_root_temperature_draws_the_roots_only():
     torch.manual_seed(0)
-    model = HairTransformer(tiny().model).eval()
+    model = HairTransformer(cpu_tiny().model).eval()
     cloud = torch.randn(2, 64, 6)
     greedy = SampleConfig(
         temperature=0.0, max_tokens=60, root_check=False, mos=False, spline_stop=False
@@ -365,7 +333,7 @@ def _hairstyle_sequence(n_cards=12, n_points=6):
 
 def test_prefix_cards_are_kept_and_the_model_goes_on_from_them():
     torch.manual_seed(0)
-    model = HairTransformer(tiny().model).eval()
+    model = HairTransformer(cpu_tiny().model).eval()
     cloud = torch.randn(1, 64, 6)
     seq, values = _hairstyle_sequence()
     cfg = SampleConfig(temperature=0.0, max_tokens=120)
@@ -385,35 +353,10 @@ def test_prefix_cards_are_kept_and_the_model_goes_on_from_them():
     assert not any(whole.events.values())
 
 
-def _brute_top(logps, k):
-    """The k best (x, y, z) of independent axes by full enumeration of each axis' top k."""
-    idx = [lp.topk(k).indices for lp in logps]
-    score = (
-        logps[0][idx[0]][:, None, None]
-        + logps[1][idx[1]][None, :, None]
-        + logps[2][idx[2]][None, None, :]
-    )
-    best = score.flatten().topk(k).indices
-    ix, iy, iz = np.unravel_index(best.numpy(), score.shape)
-    return np.stack([idx[0][ix], idx[1][iy], idx[2][iz]], axis=1)
-
-
-def test_root_candidates_are_the_best_combinations_of_independent_axes():
-    torch.manual_seed(0)
-    model = HairTransformer(dataclasses.replace(tiny().model, position_cascade=False)).eval()
-    f = torch.randn(3, tiny().model.d_model)
-    with torch.no_grad():
-        got = root_candidates(model, f, 10)
-        logps = [lg.log_softmax(-1) for lg in model.position_logits(f)]
-    assert got.shape == (3, 10, 3)
-    for i in range(3):
-        np.testing.assert_array_equal(got[i], _brute_top([lp[i] for lp in logps], 10))
-
-
 def test_position_cascade_decodes_each_axis_given_the_ones_before():
     torch.manual_seed(0)
-    model = HairTransformer(dataclasses.replace(tiny().model, position_cascade=True)).eval()
-    f = torch.randn(2, tiny().model.d_model)
+    model = HairTransformer(cpu_tiny().model).eval()
+    f = torch.randn(2, cpu_tiny().model.d_model)
     a = torch.tensor([[10, 20, 30, 0, 0], [10, 20, 30, 0, 0]])
     b = torch.tensor([[10, 21, 31, 0, 0], [11, 20, 31, 0, 0]])
     with torch.no_grad():
@@ -435,7 +378,7 @@ def test_position_cascade_decodes_each_axis_given_the_ones_before():
 
 def test_greedy_cascade_takes_each_axis_argmax_given_the_axes_before():
     torch.manual_seed(0)
-    model = HairTransformer(dataclasses.replace(tiny().model, position_cascade=True)).eval()
+    model = HairTransformer(cpu_tiny().model).eval()
     cloud = torch.randn(1, 64, 6)
     cfg = SampleConfig(
         temperature=0.0, max_tokens=12, root_check=False, mos=False, spline_stop=False
@@ -451,31 +394,3 @@ def test_greedy_cascade_takes_each_axis_argmax_given_the_axes_before():
             f = model.step(state, torch.tensor([POINT]), lv[k][None])
 
 
-def test_best_of_keeps_the_candidate_nearest_the_cloud():
-    torch.manual_seed(0)
-    model = HairTransformer(tiny().model).eval()
-    cloud = torch.rand(2, 64, 6) - 0.5
-    pts = [c[:, :3].numpy() for c in cloud]
-    plain_cfg = SampleConfig(
-        temperature=0.0, max_tokens=60, root_check=False, mos=False, spline_stop=False
-    )
-    cfg = dataclasses.replace(plain_cfg, best_of=3, explore_temperature=5.0)
-    plain = generate(model, cloud, plain_cfg)
-    # the candidates: row 0 of each cloud decoded as configured, rows 1-2 with drawn roots
-    cands = _decode_batch(
-        model,
-        cloud.repeat_interleave(3, 0),
-        cfg,
-        [p for p in pts for _ in range(3)],
-        None,
-        np.arange(6) % 3 != 0,
-    )
-    for i in range(2):
-        np.testing.assert_array_equal(cands[3 * i].points, plain[i].points)
-        roots = {tuple(c.points[0]) for c in cands[3 * i : 3 * i + 3]}
-        assert len(roots) > 1
-    best = generate(model, cloud, cfg)
-    for i, g in enumerate(best):
-        fits = [cloud_fit(c, pts[i], cfg.seed) for c in cands[3 * i : 3 * i + 3]]
-        assert g.fit == min(fits) == fits[g.candidate]
-        np.testing.assert_array_equal(g.points, cands[3 * i + g.candidate].points)

@@ -7,8 +7,8 @@ import os
 import subprocess
 import sys
 
+from animehair.cli import main
 from model import checkpoint
-from pipeline.cli import main
 from tests.conftest import REPO
 
 
@@ -17,7 +17,7 @@ def test_train_cli_resume_and_live(built, tmp_path):
     args = [
         "train",
         "--config",
-        "tiny",
+        "cpu_tiny",
         "--shards",
         str(built / "shards"),
         "--out",
@@ -56,7 +56,7 @@ def test_ddp_two_cpu_processes(built, tmp_path):
         "-m",
         "model.train",
         "--config",
-        "tiny",
+        "cpu_tiny",
         "--shards",
         str(built / "shards"),
         "--out",
@@ -71,29 +71,3 @@ def test_ddp_two_cpu_processes(built, tmp_path):
     assert step == 3
 
 
-def test_saved_weights_are_the_moving_average_of_the_trained_ones(built, tmp_path):
-    """With ``ema_decay`` d, two steps save d * w1 + (1 - d) * w2, where w1 and w2 are the
-    weights a run without averaging has after one and after two steps."""
-    import torch
-
-    from model.config import load_config
-    from model.train import train
-    from pipeline.layout import default_clouds
-
-    shards = built / "shards"
-    clouds = default_clouds(shards)
-    # warm-up longer than the run: the learning rate of a step does not depend on max_steps
-    over = {"warmup_steps": 10, "eval_every": 100, "checkpoint_every": 100}
-
-    def weights(steps, decay):
-        cfg = load_config("tiny", {**over, "max_steps": steps, "ema_decay": decay})
-        out = tmp_path / f"s{steps}-d{decay}"
-        train(cfg, shards, clouds, out, progress=False)
-        return checkpoint.load(out / "model.safetensors")[0].state_dict()
-
-    w1, w2, avg = weights(1, 0.0), weights(2, 0.0), weights(2, 0.75)
-    moved = 0
-    for k, v in avg.items():
-        torch.testing.assert_close(v, 0.75 * w1[k] + 0.25 * w2[k], rtol=1e-5, atol=1e-6)
-        moved += not torch.equal(w1[k], w2[k])
-    assert moved > 10  # the second step changed the weights, so the average is not trivial

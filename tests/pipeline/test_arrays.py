@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import arrays
-from pipeline.arrays import (
+from pipeline.geometry import arrays
+from pipeline.geometry.arrays import (
     cross3,
     factorize,
     first_indices,

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from pipeline import arrow
+from pipeline.dataset import arrow
 
 CASES = [
     ([1, 2, None, -4], pa.int64()),
@@ -97,7 +97,7 @@ def test_a_build_never_imports_pandas(tmp_path):
     shutil.copy(REAL_VITA, tmp_path / "in" / REAL_VITA.name)
     code = (
         "import json, sys\n"
-        "from pipeline.cli import main\n"
+        "from animehair.cli import main\n"
         "sys.argv = ['animehair', 'build', sys.argv[1], '--out', sys.argv[2], '--workers', '-1']\n"
         "try:\n    main()\nexcept SystemExit:\n    pass\n"
         "print(json.dumps('pandas' in sys.modules))\n"

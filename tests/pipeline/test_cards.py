@@ -5,9 +5,15 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from pipeline.arrays import card_offsets
-from pipeline.cards import build_mesh
-from pipeline.frames import NORMAL_SMOOTHNESS, _first_normals, frames, solve_normals, tangents
+from pipeline.geometry.arrays import card_offsets
+from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.frames import (
+    NORMAL_SMOOTHNESS,
+    _first_normals,
+    frames,
+    solve_normals,
+    tangents,
+)
 from stages.merge import merge_vertices
 from stages.split import split_components
 from stages.units import analyze_cards
@@ -97,7 +103,7 @@ def test_round_trip_points_mesh_points():
     t = rng.uniform(0.003, 0.008, len(pts))
     mesh = build_mesh(pts, w, t, lengths)
     v, f = merge_vertices(mesh.vertices, mesh.faces, tolerance=1e-9)
-    from pipeline.records import HairMesh, Identity
+    from pipeline.dataset.records import HairMesh, Identity
 
     ident = Identity("h0", "x", "0" * 64, np.zeros(3), 1.0, "hair")
     comps = split_components(HairMesh(ident, v, f))

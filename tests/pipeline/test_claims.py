@@ -8,13 +8,13 @@ import shutil
 import pytest
 
 import schemas
-from pipeline import runner
-from pipeline.build import chain
-from pipeline.claims import Claims
-from pipeline.io import read_report
-from pipeline.layout import claims_dir, stage_parts
-from pipeline.records import Rejected, placeholder_identity
-from pipeline.runner import run_files
+from animehair.build import chain
+from pipeline.dataset.records import Rejected, placeholder_identity
+from pipeline.run import runner
+from pipeline.run.claims import Claims
+from pipeline.run.io import read_report
+from pipeline.run.layout import claims_dir, stage_parts
+from pipeline.run.runner import run_files
 from schemas import Reason
 from tests.truth import load_truths
 

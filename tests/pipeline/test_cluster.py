@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline.build import build
-from pipeline.layout import cloud_files, shard_files, stage_parts
+from animehair.build import build
+from pipeline.run.layout import cloud_files, shard_files, stage_parts
 from stages.synthesize import synthesize
 from tests.conftest import REPO, copy_project, small_params
 
@@ -138,7 +138,7 @@ def test_dvc_repro_on_the_cluster_equals_the_in_process_build(cluster, tmp_path)
     for cmd in (["git", "init", "-q"], ["dvc", "repro", "pointclouds"]):
         res = subprocess.run(cmd, cwd=project, env=env, capture_output=True, text=True)
         assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    from pipeline.params import load_params
+    from pipeline.run.params import load_params
 
     p = load_params(project / "params.yaml").replace(execution={"scheduler": None, "workers": -1})
     out = tmp_path / "in_process"

@@ -9,9 +9,9 @@ import time
 
 import dask.distributed
 
-from pipeline import executor
-from pipeline.build import build, warm_worker
-from pipeline.layout import cloud_files, shard_files
+from animehair.build import build, warm_worker
+from pipeline.run import executor
+from pipeline.run.layout import cloud_files, shard_files
 
 
 def _stage_modules_loaded() -> bool:

@@ -15,9 +15,9 @@ import shutil
 import numpy as np
 
 import schemas
-from pipeline.build import build
-from pipeline.glb import GlbWriter
-from pipeline.layout import shard_files
+from animehair.build import build
+from pipeline.formats.glb import GlbWriter
+from pipeline.run.layout import shard_files
 from stages.synthesize import synthesize
 from tests.conftest import small_params
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from pipeline import params as pp
+from pipeline.run import params as pp
 
 
 def test_the_fast_loader_reads_the_same_params(tmp_path, monkeypatch):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import schemas
-from pipeline.layout import POINTCLOUDS_DIR, cloud_files
-from pipeline.readers import find_cloud, find_clouds
+from pipeline.dataset.readers import find_cloud, find_clouds
+from pipeline.run.layout import POINTCLOUDS_DIR, cloud_files
 
 
 def test_find_clouds_gives_each_id_its_stored_points_and_normals(built):

@@ -12,7 +12,7 @@ import time
 import yaml
 
 import schemas
-from pipeline.layout import stage_parts
+from pipeline.run.layout import stage_parts
 from tests.conftest import REPO
 
 

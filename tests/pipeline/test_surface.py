@@ -3,8 +3,8 @@
 import numpy as np
 import trimesh
 
-from pipeline.cards import build_mesh
-from pipeline.surface import lower_bound, sample_surface
+from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.surface import lower_bound, sample_surface
 
 
 def _trimesh_samples(vertices, faces, n, seed):

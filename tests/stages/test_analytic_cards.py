@@ -1,4 +1,4 @@
-"""Cards written down in closed form (not through pipeline.cards.build_mesh), parameterized.
+"""Cards written down in closed form (not through :func:`build_mesh`), parameterized.
 
 The corpus builds its cards with the same inverse the pipeline is checked against, so a
 consistent frame error there would survive the end-to-end match. Here every ring vertex
@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.params import default_params
-from pipeline.records import HairMesh, Identity, empty_stats
-from pipeline.runner import apply_chain
+from pipeline.dataset.records import HairMesh, Identity, empty_stats
+from pipeline.run.params import default_params
+from pipeline.run.runner import apply_chain
 from stages import gates, merge, parameterize, split, standardize, units
 
 IDENT = Identity("h0000000000000000", "analytic", "0" * 64, np.zeros(3), 1.0, "hair")

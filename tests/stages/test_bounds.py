@@ -9,10 +9,10 @@ import tracemalloc
 
 import numpy as np
 
-from pipeline.cards import build_mesh
-from pipeline.glb import GlbWriter
-from pipeline.params import default_params
-from pipeline.records import HairMesh, Rejected, placeholder_identity
+from pipeline.dataset.records import HairMesh, Rejected, placeholder_identity
+from pipeline.formats.glb import GlbWriter
+from pipeline.geometry.cards import build_mesh
+from pipeline.run.params import default_params
 from schemas import CARD_CAUSES
 from stages.extract import extract_file
 from stages.merge import merge_mesh

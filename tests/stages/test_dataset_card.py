@@ -8,7 +8,7 @@ import json
 import yaml
 
 import schemas
-from pipeline.dataset_card import CARD_FILE, HF_SPLITS
+from pipeline.dataset.dataset_card import CARD_FILE, HF_SPLITS
 
 
 def _front_matter(card: str) -> dict:

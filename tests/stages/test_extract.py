@@ -13,13 +13,19 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.glb import GlbWriter
-from pipeline.gltf import Document, humanoid_nodes, load_document, node_matrix, world_matrices
-from pipeline.io import read_report
-from pipeline.layout import stage_parts
-from pipeline.params import default_params
-from pipeline.records import HairMesh, Rejected, hair_meshes_from_table
-from pipeline.runner import run_files
+from pipeline.dataset.records import HairMesh, Rejected, hair_meshes_from_table
+from pipeline.formats.glb import GlbWriter
+from pipeline.formats.gltf import (
+    Document,
+    humanoid_nodes,
+    load_document,
+    node_matrix,
+    world_matrices,
+)
+from pipeline.run.io import read_report
+from pipeline.run.layout import stage_parts
+from pipeline.run.params import default_params
+from pipeline.run.runner import run_files
 from schemas import HAIR_MESH_SCHEMA, read_table
 from stages.extract import SPEC as EXTRACT
 from stages.extract import _transform, extract_file
@@ -329,7 +335,7 @@ def test_gltf_json_reads_as_the_json_module_does(tmp_path, extra):
 
 
 def test_gltf_json_that_does_not_parse_is_unreadable(tmp_path):
-    from pipeline.gltf import GltfError
+    from pipeline.formats.gltf import GltfError
 
     for i, raw in enumerate([b'{"asset": {}, "x": "\xff"}', b"[" * 5000 + b"]" * 5000, b"{"]):
         path = tmp_path / f"bad{i}.gltf"

@@ -16,8 +16,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.params import default_params
-from pipeline.records import HairMesh, Rejected
+from pipeline.dataset.records import HairMesh, Rejected
+from pipeline.run.params import default_params
 from schemas import Reason
 from stages.extract import extract_file
 

@@ -6,11 +6,11 @@ import dataclasses
 
 import numpy as np
 
-from pipeline.cards import build_mesh
-from pipeline.frames import frames
-from pipeline.params import default_params
-from pipeline.records import Cards, Identity, Rejected, empty_stats
-from pipeline.shapes import triangles_to_diamonds
+from pipeline.dataset.records import Cards, Identity, Rejected, empty_stats
+from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.frames import frames
+from pipeline.geometry.shapes import triangles_to_diamonds
+from pipeline.run.params import default_params
 from stages.gates import gate_cards
 from stages.parameterize import assign_width, orient_and_order, parameterize_cards
 from stages.standardize import standardize_cards

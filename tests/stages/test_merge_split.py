@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.params import default_params
+from pipeline.run.params import default_params
 from stages.extract import extract_file
 from stages.merge import clean_faces, merge_vertices, merge_vertices_pymeshlab
 from stages.split import face_components

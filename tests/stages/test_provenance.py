@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 import schemas
-from pipeline.build import build
-from pipeline.provenance import license_refusal, read_provenance
+from animehair.build import build
+from pipeline.formats.provenance import license_refusal, read_provenance
 from stages.extract import extract_file
 from stages.synthesize.terms import VRM0_LICENSES, VRM1_COMMERCIAL, VRM1_MODIFICATION
 from tests.conftest import REAL_FILES
@@ -95,7 +95,7 @@ def test_report_and_shards_carry_the_terms(corpus, built):
 
 
 def test_real_files_are_redistribution_prohibited(real_vroid):
-    from pipeline.params import default_params
+    from pipeline.run.params import default_params
 
     for name in REAL_FILES:
         out = extract_file(real_vroid / name, name, default_params().extract)

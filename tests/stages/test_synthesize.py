@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 
-from pipeline.build import render_preview
-from pipeline.gltf import load_document
+from animehair.build import render_preview
+from pipeline.formats.gltf import load_document
 from stages.synthesize import Kind, corpus_plan, synthesize, synthesize_character
 from stages.synthesize.vrm import BODY_NAME, HAIR_NODE, HAIRBACK_NAME
 from tests.conftest import small_params
@@ -30,7 +30,7 @@ def test_same_seed_same_bytes(tmp_path):
 
 def test_bytes_do_not_depend_on_numpy_transcendentals(monkeypatch):
     # numpy's float64 sin, cos, exp and power give other last bits on an AVX-512 CPU than
-    # elsewhere (pipeline.libm): the corpus, and every DVC hash after it, must not see
+    # elsewhere (pipeline.geometry.libm): the corpus, and every DVC hash after it, must not see
     # them. Standing in for the other CPU, a numpy whose results are all a little off;
     # the characters (irregular cards' polygons included) must come out byte for byte.
     p = small_params(n=22, seed=5).synthesize
@@ -94,7 +94,7 @@ def test_preview_renders(corpus, tmp_path):
 
 
 def test_stage_skips_when_input_is_real_data(tmp_path):
-    from pipeline.params import default_params
+    from pipeline.run.params import default_params
     from stages.synthesize import main
 
     p = default_params().replace(

@@ -7,9 +7,9 @@ from collections import deque
 import numpy as np
 import pytest
 
-from pipeline.cards import build_mesh
-from pipeline.params import default_params
-from pipeline.records import HairMesh, Identity
+from pipeline.dataset.records import HairMesh, Identity
+from pipeline.geometry.cards import build_mesh
+from pipeline.run.params import default_params
 from schemas import CARD_CAUSES
 from stages.extract import extract_file
 from stages.merge import merge_mesh, merge_vertices

@@ -3,7 +3,7 @@
 The reconstruction frame of DESIGN section 5: tangent by a five-point stencil, normals
 from one banded solve over all cards of a hairstyle, width direction omega = n and
 thickness direction psi = n x tau. Cards are one concatenated array of points plus
-``lengths`` (see :mod:`pipeline.arrays`); a card's points run root to tip.
+``lengths`` (see :mod:`pipeline.geometry.arrays`); a card's points run root to tip.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solveh_banded
 
-from pipeline.arrays import card_index, card_offsets, cross3, normalize
+from pipeline.geometry.arrays import card_index, card_offsets, cross3, normalize
 
 #: smoothness weight of the normal solve (paper, supplementary C)
 NORMAL_SMOOTHNESS = 1.0

@@ -12,8 +12,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from pipeline import arrow
-from pipeline.layout import report_path
+from pipeline.dataset import arrow
+from pipeline.run.layout import report_path
 
 INPUT_SUFFIXES = (".vrm", ".glb", ".gltf")
 #: Parquet settings shared by every artifact (deterministic bytes for equal tables).

@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 
-from pipeline.gltf import CHUNK_BIN, CHUNK_JSON, COMPONENT_DTYPES, GLB_MAGIC
+from pipeline.formats.gltf import CHUNK_BIN, CHUNK_JSON, COMPONENT_DTYPES, GLB_MAGIC
 
 
 class GlbWriter:

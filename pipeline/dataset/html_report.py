@@ -19,14 +19,14 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 import schemas
-from pipeline import records as rec
-from pipeline.executor import map_tasks
-from pipeline.io import atomic_path, read_report, reset_dir
-from pipeline.layout import metrics_path, shard_files
-from pipeline.params import ExecutionParams
-from pipeline.provenance import TERMS_HEADER, terms_summary
-from pipeline.render import thumbnail
-from pipeline.statistics import collect, format_table, summarize, write_plots
+from pipeline.dataset import records as rec
+from pipeline.dataset.render import thumbnail
+from pipeline.dataset.statistics import collect, format_table, summarize, write_plots
+from pipeline.formats.provenance import TERMS_HEADER, terms_summary
+from pipeline.run.executor import map_tasks
+from pipeline.run.io import atomic_path, read_report, reset_dir
+from pipeline.run.layout import metrics_path, shard_files
+from pipeline.run.params import ExecutionParams
 
 PAGE = "index.html"
 THUMBS = "thumbs"

@@ -4,7 +4,7 @@ Stage folders (``params.yaml``: ``<stage>.out``)::
 
     STAGE/parts/part-00000.parquet     one part per input partition
     STAGE/report.parquet               every rejection so far
-    STAGE/.claims/                     while a run reads input files (pipeline/claims.py)
+    STAGE/.claims/                     while a run reads input files (pipeline/run/claims.py)
 
 A shards folder (the ``shards`` stage's out, or ``animehair build``'s OUT)::
 

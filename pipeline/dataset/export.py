@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline import records as rec
-from pipeline.cards import CardMesh, build_mesh
-from pipeline.render import card_colors
-from pipeline.shapes import DIAMOND_K, TRIANGLE_K
+from pipeline.dataset import records as rec
+from pipeline.dataset.render import card_colors
+from pipeline.geometry.cards import CardMesh, build_mesh
+from pipeline.geometry.shapes import DIAMOND_K, TRIANGLE_K
 from schemas import CardShape
 
 SUFFIXES = (".glb", ".gltf", ".obj", ".ply")

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 import stages
-from pipeline.executor import shared_cluster
-from pipeline.layout import POINTCLOUDS_DIR
-from pipeline.params import Params
-from pipeline.records import Rejected
-from pipeline.runner import SourceFile, StageSpec, apply_chain, run_files
+from pipeline.dataset.records import Rejected
+from pipeline.run.executor import shared_cluster
+from pipeline.run.layout import POINTCLOUDS_DIR
+from pipeline.run.params import Params
+from pipeline.run.runner import SourceFile, StageSpec, apply_chain, run_files
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +90,7 @@ def build(
 def warm_worker() -> None:
     """The imports of a worker's first task, done before it: every stage module (numpy,
     scipy, pyarrow). Not pandas: the tasks build and read their Arrow arrays without it
-    (:mod:`pipeline.arrow`)."""
+    (:mod:`pipeline.dataset.arrow`)."""
     chain()
 
 
@@ -114,7 +114,7 @@ def reference_mesh(path: str | Path, source: str, params: Params):
 def reference_surface(input_dir: str | Path, params: Params):
     """A ``reference(hairstyle, n, seed) -> (n, 3) points | None`` over the original
     files under ``input_dir`` (for :func:`model.evaluate.evaluate`)."""
-    from pipeline.surface import sample_points
+    from pipeline.geometry.surface import sample_points
 
     def reference(h, n: int, seed: int) -> tuple[np.ndarray, int] | None:
         mesh = reference_mesh(Path(input_dir) / h.ident.source, h.ident.source, params)
@@ -130,7 +130,7 @@ def render_preview(corpus: str | Path, names: list[str], out: str | Path, params
     (extract -> merge -> split): each card its own colour, the head in grey for scale."""
     import json
 
-    from pipeline.render import render_characters
+    from pipeline.dataset.render import render_characters
 
     rows = []
     for name in names:

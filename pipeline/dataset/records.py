@@ -14,8 +14,8 @@ import numpy as np
 import pyarrow as pa
 
 import schemas
-from pipeline import arrow
-from pipeline.provenance import UNKNOWN, Provenance
+from pipeline.dataset import arrow
+from pipeline.formats.provenance import UNKNOWN, Provenance
 from schemas import STAT_NAMES
 
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.arrays import card_offsets
-from pipeline.io import atomic_path
+from pipeline.geometry.arrays import card_offsets
+from pipeline.run.io import atomic_path
 
 #: view name -> (right axis, up axis, towards-viewer axis) as signed axis vectors
 VIEWS = {
@@ -199,12 +199,12 @@ THUMB_VIEWS = (("front", 0, 1, 2), ("side", 2, 1, 0))
 def thumbnail(h, size: int = 128) -> bytes:
     """A PNG of one hairstyle, front beside side: each card a polyline of its control
     points, as wide as the card, in its own colour, far cards first. Fast (PIL) and
-    deterministic; ``h`` is a :class:`pipeline.records.Hairstyle`."""
+    deterministic; ``h`` is a :class:`pipeline.dataset.records.Hairstyle`."""
     import io
 
     from PIL import Image, ImageDraw
 
-    from pipeline.arrays import card_offsets
+    from pipeline.geometry.arrays import card_offsets
 
     img = Image.new("RGB", (size * len(THUMB_VIEWS), size), (250, 250, 248))
     draw = ImageDraw.Draw(img)

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 import schemas
-from pipeline import arrow
-from pipeline.io import atomic_path
-from pipeline.layout import shard_files
-from pipeline.render import save_figure
+from pipeline.dataset import arrow
+from pipeline.dataset.render import save_figure
+from pipeline.run.io import atomic_path
+from pipeline.run.layout import shard_files
 
 PERCENTILES = (1, 5, 25, 50, 75, 95, 99)
 LENGTH_CLASSES = (("short", 0.0, 0.25), ("medium", 0.25, 0.40), ("long", 0.40, np.inf))

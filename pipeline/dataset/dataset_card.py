@@ -17,10 +17,10 @@ from pathlib import Path
 import yaml
 
 import schemas
-from pipeline.io import atomic_path
-from pipeline.layout import split_pattern
-from pipeline.provenance import TERMS_HEADER, terms_summary
-from pipeline.statistics import collect, format_table, summarize
+from pipeline.dataset.statistics import collect, format_table, summarize
+from pipeline.formats.provenance import TERMS_HEADER, terms_summary
+from pipeline.run.io import atomic_path
+from pipeline.run.layout import split_pattern
 
 CARD_FILE = "DATASET.md"
 #: split names of the shards -> those of a Hugging Face dataset
@@ -48,7 +48,7 @@ def size_category(n: int) -> str:
 
 def code_version() -> str:
     """The package version and a hash of the data path's source files."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     digest = hashlib.sha256()
     for folder in CODE_DIRS:
         for path in sorted((root / folder).rglob("*.py")):

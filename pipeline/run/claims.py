@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import xxhash
 
-from pipeline.records import Rejected, rejected_row
+from pipeline.dataset.records import Rejected, rejected_row
 from schemas import Reason
 
 #: claims of files whose chain went on: a later claimant that went on is taken out of its

@@ -26,13 +26,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import schemas
-from pipeline import arrow
-from pipeline.claims import Claims
-from pipeline.executor import Isolation, map_tasks
-from pipeline.io import input_files, read_report, reset_dir, write_report, write_table
-from pipeline.layout import claims_dir, part_path, stage_parts, sub_part_path
-from pipeline.params import Params, load_params
-from pipeline.records import Identity, Rejected, placeholder_identity, rejected_row
+from pipeline.dataset import arrow
+from pipeline.dataset.records import Identity, Rejected, placeholder_identity, rejected_row
+from pipeline.run.claims import Claims
+from pipeline.run.executor import Isolation, map_tasks
+from pipeline.run.io import input_files, read_report, reset_dir, write_report, write_table
+from pipeline.run.layout import claims_dir, part_path, stage_parts, sub_part_path
+from pipeline.run.params import Params, load_params
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +64,7 @@ class StageSpec:
     fn: Callable
     section: Callable[[Params], Any] | None = None
     #: ``key(record)``: records of equal keys are one hairstyle, so in a run over input
-    #: files only the first by source goes on past this stage (pipeline/claims.py)
+    #: files only the first by source goes on past this stage (pipeline/run/claims.py)
     key: Callable[[Any], str] | None = None
 
     def params_of(self, params: Params):

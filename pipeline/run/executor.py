@@ -26,8 +26,7 @@ from typing import Any
 # ~15-30 ms of every launch before the first file is read
 from tqdm import tqdm
 
-from pipeline import allocator
-from pipeline.params import ExecutionParams
+from pipeline.run.params import ExecutionParams
 
 log = logging.getLogger(__name__)
 
@@ -36,13 +35,15 @@ log = logging.getLogger(__name__)
 tqdm.set_lock(threading.RLock())
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
-#: Workers of our own LocalCluster: Dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB hands
+#: Workers of our own LocalCluster. Dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB hands
 #: every freed array back to the OS, and the geometry stages allocate many medium arrays
-#: per hairstyle; measured 1.3x slower per task than in-process. The workers get the
-#: allocator settings of ``pipeline.allocator`` instead (bounded, far under a worker's
-#: budget), and no statistical profiler thread.
+#: per hairstyle, each then faulted in again (docs/benchmarks.md); the workers keep up to
+#: 256 MiB of free heap instead (bounded, far under a worker's budget), serve blocks under
+#: 32 MiB from the heap, and run no statistical profiler thread.
 LOCAL_WORKER_CONFIG = {
-    **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in allocator.ENVIRON.items()},
+    "distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": 32 * 2**20,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 256 * 2**20,
+    "distributed.nanny.pre-spawn-environ.MALLOC_TOP_PAD_": 16 * 2**20,
     "distributed.worker.profile.enabled": False,
     # a worker past its memory limit is killed (and its file blamed), never paused or
     # spilled: tasks hold no data worth spilling
@@ -153,7 +154,6 @@ def map_tasks(
     """
     tasks = list(tasks)
     if _in_process(execution) or not tasks:
-        allocator.tune_allocator()  # what the workers get from their environment
         return [fn(t) for t in tqdm(tasks, desc=desc, unit="part", leave=False)]
     with dask_client(execution) as client:
         results, dead = _run(client, fn, tasks, desc, cost)
@@ -249,7 +249,6 @@ def task_stream(fn: Callable, *, execution: ExecutionParams, desc: str):
     """A :class:`TaskStream` of ``fn`` on the configured workers (or in this process,
     as :func:`map_tasks`); leaving the block waits for every task."""
     if _in_process(execution):
-        allocator.tune_allocator()
         yield TaskStream(fn, None)
         return
     with dask_client(execution) as client:

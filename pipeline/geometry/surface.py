@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.arrays import cross_columns
+from pipeline.geometry.arrays import cross_columns
 
 #: trimesh's zero tolerance of a cross product's length (trimesh.constants.tol.zero)
 TOL_ZERO = np.finfo(np.float64).resolution * 100

@@ -9,7 +9,7 @@ import logging
 import sys
 from pathlib import Path
 
-from pipeline.params import DEFAULT_PARAMS, Params, load_params
+from pipeline.run.params import DEFAULT_PARAMS, Params, load_params
 from schemas import Status
 
 
@@ -24,7 +24,7 @@ def _params(args) -> Params:
 
 
 def cmd_synth(args) -> int:
-    from pipeline.build import render_preview
+    from animehair.build import render_preview
     from stages.synthesize import synthesize
 
     params = _params(args)
@@ -41,10 +41,10 @@ def cmd_synth(args) -> int:
 
 
 def cmd_extract(args) -> int:
-    from pipeline.build import chain
-    from pipeline.io import read_report
-    from pipeline.layout import stage_parts
-    from pipeline.runner import run_files
+    from animehair.build import chain
+    from pipeline.run.io import read_report
+    from pipeline.run.layout import stage_parts
+    from pipeline.run.runner import run_files
 
     params = _params(args)
     params = dataclasses.replace(
@@ -64,7 +64,7 @@ def pq_rows(path) -> int:
 
 
 def cmd_build(args) -> int:
-    from pipeline.build import build
+    from animehair.build import build
 
     metrics = build(args.input_dir, args.out, _params(args), pointclouds=not args.no_pointclouds)
     print(json.dumps(metrics, indent=2))  # noqa: T201
@@ -72,8 +72,8 @@ def cmd_build(args) -> int:
 
 
 def cmd_mesh(args) -> int:
-    from pipeline.export import export_mesh, hairstyle_mesh
-    from pipeline.readers import find_hairstyle
+    from pipeline.dataset.export import export_mesh, hairstyle_mesh
+    from pipeline.dataset.readers import find_hairstyle
 
     h = find_hairstyle(args.shards, args.id)
     mesh = hairstyle_mesh(h, triangles=args.triangles)
@@ -83,8 +83,8 @@ def cmd_mesh(args) -> int:
 
 
 def cmd_stats(args) -> int:
-    from pipeline.layout import report_path, shards_root
-    from pipeline.statistics import compute_stats, format_table
+    from pipeline.dataset.statistics import compute_stats, format_table
+    from pipeline.run.layout import report_path, shards_root
 
     report = args.report or report_path(shards_root(args.shards))
     summary = compute_stats(args.shards, report=report, plot_dir=args.plots)
@@ -95,8 +95,8 @@ def cmd_stats(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from pipeline.html_report import write_report_page
-    from pipeline.layout import shards_root
+    from pipeline.dataset.html_report import write_report_page
+    from pipeline.run.layout import shards_root
 
     page = write_report_page(shards_root(args.shards), args.out, _params(args).execution)
     print(f"report: {page}")  # noqa: T201
@@ -170,8 +170,8 @@ MODEL_COMMANDS = {"train": "model.train", "sample": "model.sample", "evaluate": 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "evaluate":
+        from animehair.build import reference_surface
         from model.evaluate import main as evaluate_main
-        from pipeline.build import reference_surface
 
         return evaluate_main(argv[1:], reference_for=reference_surface)
     if argv and argv[0] in MODEL_COMMANDS:

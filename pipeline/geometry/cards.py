@@ -2,7 +2,7 @@
 
 All functions work on every card of a hairstyle at once. Cards are given as one
 concatenated array of points plus ``lengths`` (points per card, in order); a card's
-points run root to tip. The frames come from :mod:`pipeline.frames`.
+points run root to tip. The frames come from :mod:`pipeline.geometry.frames`.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline import libm
-from pipeline.arrays import card_index, card_offsets
-from pipeline.frames import Frames, frames
+from pipeline.geometry import libm
+from pipeline.geometry.arrays import card_index, card_offsets
+from pipeline.geometry.frames import Frames, frames
 
 
 def ring_vertices(

@@ -10,8 +10,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 import schemas
-from pipeline import records as rec
-from pipeline.layout import cloud_files, shard_files
+from pipeline.dataset import records as rec
+from pipeline.run.layout import cloud_files, shard_files
 
 
 def iter_hairstyles(root: str | Path, *, split: str | None = None) -> Iterator[rec.Hairstyle]:

@@ -21,7 +21,7 @@ import yaml
 #: the params file a command reads unless told otherwise (DVC runs in the project root)
 DEFAULT_PARAMS = Path("params.yaml")
 #: the project's own params file: every default lives there
-PROJECT_PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
+PROJECT_PARAMS = Path(__file__).resolve().parents[2] / "params.yaml"
 #: keys that name where an artifact goes, not what it holds (outside the params hash)
 PATH_KEYS = ("out", "metrics", "live")
 #: libyaml's parser under PyYAML's safe constructors where PyYAML was built with it: the
