@@ -14,9 +14,9 @@ from pipeline.geometry.frames import (
     solve_normals,
     tangents,
 )
+from pipeline.geometry.rings import analyze_cards
 from stages.merge import merge_vertices
 from stages.split import split_components
-from stages.units import analyze_cards
 
 
 def _cards(rng, n_cards=4):

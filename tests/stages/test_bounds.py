@@ -12,12 +12,12 @@ import numpy as np
 from pipeline.dataset.records import HairMesh, Rejected, placeholder_identity
 from pipeline.formats.glb import GlbWriter
 from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.rings import analyze_cards
 from pipeline.run.params import default_params
 from schemas import CARD_CAUSES
 from stages.extract import extract_file
 from stages.merge import merge_mesh
 from stages.split import split_components
-from stages.units import analyze_cards
 
 P = default_params()
 IDENT = placeholder_identity("x.vrm", "0" * 64)

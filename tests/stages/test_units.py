@@ -9,12 +9,13 @@ import pytest
 
 from pipeline.dataset.records import HairMesh, Identity
 from pipeline.geometry.cards import build_mesh
+from pipeline.geometry.rings import analyze_cards, ring_layers, ring_measures
 from pipeline.run.params import default_params
 from schemas import CARD_CAUSES
 from stages.extract import extract_file
 from stages.merge import merge_mesh, merge_vertices
 from stages.split import split_components
-from stages.units import analyze_cards, find_units, ring_layers, ring_measures
+from stages.units import find_units
 from tests.conftest import REAL_FILES
 
 IDENT = Identity("h0", "x", "0" * 64, np.zeros(3), 1.0, "hair")
@@ -157,7 +158,7 @@ def _oracle_layers(n, edges, sources):
 
 
 def _oracle_card(verts, faces, watertight, min_rings=3):
-    """One component, plain Python: the DESIGN 3.5 rules one vertex at a time.
+    """One component, plain Python: the validity rules one vertex at a time.
 
     Returns (cause, ring centres from the end the walk starts at).
     """
