@@ -16,7 +16,6 @@ from pathlib import Path
 from urllib.parse import unquote
 
 import numpy as np
-import orjson
 
 from schemas import Reason
 
@@ -95,28 +94,13 @@ def _parse_glb(data: bytes, path: Path, max_json: int) -> tuple[dict, memoryview
     return doc, binary
 
 
-#: twenty digits in a row (every digit mapped to "0", then one substring search: a regex
-#: is slower than the parse): a number orjson would read other than json does (an integer
-#: past 64 bits becomes a float there); such a document is json's to read
-_AS_ZERO = bytes.maketrans(b"0123456789", b"0" * 10)
-_LONG_DIGITS = b"0" * 20
-
-
 def _parse_json(raw: bytes, path: Path) -> dict:
-    """The document as ``json.loads`` reads it. orjson reads it (3-4x faster on glTF's
-    number-heavy JSON, the same values: both round every float correctly) unless it
-    refuses the text, whose reading is then json's: NaN, Infinity, lone surrogates,
-    integers past 64 bits, bad UTF-8."""
-    raw = raw.rstrip(b" \x00")  # (single bytes: the same as stripping the decoded text)
+    """The document of a glTF's JSON text (NaN and Infinity read as json reads them)."""
+    raw = raw.rstrip(b" \x00")  # the chunk's padding
     try:
-        if _LONG_DIGITS in raw.translate(_AS_ZERO):
-            raise orjson.JSONDecodeError("long digit run", "", 0)
-        doc = orjson.loads(raw)
-    except orjson.JSONDecodeError:
-        try:
-            doc = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-            raise _unreadable(f"{path.name}: glTF JSON does not parse ({exc})") from exc
+        doc = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise _unreadable(f"{path.name}: glTF JSON does not parse ({exc})") from exc
     if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
         raise _unreadable(f"{path.name}: not a glTF document (no asset object)")
     return doc

@@ -319,7 +319,7 @@ def test_world_matrices_equal_the_products_of_local_matrices(real_vroid):
     "extra",
     [
         '"x": [0.1, 1e-7, 5e-324, 1.7976931348623157e308, 123456789.123456789, -0.0]',
-        '"x": NaN, "y": Infinity, "z": 1e400',  # json's extensions: orjson refuses them
+        '"x": NaN, "y": Infinity, "z": 1e400',  # json's extensions to the standard
         '"x": 123456789012345678901234567890',  # past 64 bits: an int, not a float
         '"x": 0.12345678901234567890123',
         '"x": "\\ud800", "x2": "\\u00e9"',  # a lone surrogate
