@@ -1,4 +1,4 @@
-"""The `animehair` command line."""
+"""The `animehair` command line: the data path, its outputs, and the model."""
 
 from __future__ import annotations
 
@@ -35,8 +35,10 @@ def cmd_synth(args) -> int:
         render_preview(args.out, names, args.preview, params)
     kinds: dict[str, int] = {}
     for t in truths:
-        kinds[t["kind"]] = kinds.get(t["kind"], 0) + 1
-    print(f"wrote {len(truths)} characters to {args.out}: {kinds}")  # noqa: T201
+        kind = getattr(t["kind"], "value", t["kind"])
+        kinds[kind] = kinds.get(kind, 0) + 1
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
+    print(f"wrote {len(truths)} characters to {args.out} ({counts})")  # noqa: T201
     return 0
 
 
@@ -160,11 +162,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for index.html and its pictures")
     parallel(p)
     p.set_defaults(func=cmd_report)
+
+    # listed here for --help; their own parsers (in model/) read the arguments
+    for name, text in MODEL_HELP.items():
+        sub.add_parser(name, help=f"{text} (animehair {name} --help)", add_help=False)
     return ap
 
 
 #: subcommands whose own parsers live in model/
 MODEL_COMMANDS = {"train": "model.train", "sample": "model.sample", "evaluate": "model.evaluate"}
+MODEL_HELP = {
+    "train": "train the transformer on shards and point clouds",
+    "sample": "generate a hairstyle from a point cloud with a trained checkpoint",
+    "evaluate": "score a checkpoint on test hairstyles beside the baselines",
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,9 +25,22 @@ def test_synth_then_extract_accounts_for_every_file(tmp_path):
         text=True,
     )
     assert res.returncode == 0, res.stderr
+    # plain words: counts by kind, no enum reprs
+    assert "wrote 20 characters" in res.stdout and "<" not in res.stdout, res.stdout
     assert main(["extract", str(corpus), "--out", str(extracted), "--workers", "-1"]) == 0
     n_meshes = sum(pq.ParquetFile(p).metadata.num_rows for p in stage_parts(extracted))
     assert n_meshes + len(read_report(extracted)) == len(list(corpus.glob("*.vrm"))) == 20
+
+
+def test_help_lists_every_subcommand():
+    res = subprocess.run([BIN / "animehair", "--help"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    for name in ("synth", "extract", "build", "mesh", "stats", "report", "train", "sample"):
+        assert f"    {name} " in res.stdout, res.stdout
+    assert "    evaluate" in res.stdout, res.stdout
+    for name in ("train", "sample", "evaluate"):  # their own parsers answer --help
+        sub = subprocess.run([BIN / "animehair", name, "--help"], capture_output=True, text=True)
+        assert sub.returncode == 0 and f"animehair {name}" in sub.stdout, sub.stdout + sub.stderr
 
 
 def test_mesh_exports_reload(built, tmp_path):
