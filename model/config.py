@@ -180,7 +180,7 @@ def gpu_large() -> TrainConfig:
 
     The official network uses GateLoop layers, relative positions and other heads; this
     one is the same pre-norm transformer as the CPU presets, with learned absolute
-    positions, scaled up (README, "Model")."""
+    positions, scaled up (README, "The model")."""
     model = ModelConfig(
         d_model=768,
         n_layers=6,

@@ -5,8 +5,7 @@
     f_i --> D_p --> x, y, z ; [f_i, e_p] --> D_w --> width ; [f_i, e_p, e_w] --> D_t --> thickness
     f_i --> D_mos, D_eos (2-layer MLPs)
 
-Position ``i`` predicts token ``i + 1``. In training the cascade is teacher-forced with the
-ground-truth position and width.
+Position ``i`` predicts token ``i + 1``; in training the cascade is teacher-forced.
 
 Additions to the paper's network (docs/experiments.md has what each one bought):
 
@@ -14,8 +13,7 @@ Additions to the paper's network (docs/experiments.md has what each one bought):
   encoder's output (a lookup table alone must learn from scratch that level 200 is next
   to level 201), and ordinal logits, the same idea on the output side;
 - the pooled condition added to every token;
-- card structure: embeddings of a point's index within its card and of the cards before
-  it;
+- card structure: embeddings of a point's index in its card and of the cards before it;
 - a position cascade: y decoded given x, z given x and y, so a multimodal position
   (where the next card's root is) is not the product of three marginals;
 - silhouettes (``ModelConfig.silhouettes``): the cloud's occupancy seen along each axis,
@@ -87,32 +85,26 @@ def _mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
 
 
 class Decoder(nn.Module):
-    """A 2-layer MLP decoder of one or more attributes' level logits.
+    """A 2-layer MLP decoder of one attribute's level logits.
 
-    With ``n_frequencies``, each attribute's logits also get an ordinal term: the hidden
-    layer is projected onto the attribute's Fourier features, ``z . phi(level)``, so
-    pointing at a value is one vector, whatever level it falls on (a free output row per
-    level must learn each level's place on its own).
+    With ``n_frequencies`` the logits also get an ordinal term: the hidden layer is
+    projected onto the attribute's Fourier features, ``z . phi(level)``, so pointing at a
+    value is one vector, whatever level it falls on (a free output row per level must
+    learn each level's place on its own).
     """
 
-    def __init__(self, inp: int, hidden: int, levels: list[int], n_frequencies: int = 0):
+    def __init__(self, inp: int, hidden: int, n_levels: int, n_frequencies: int = 0):
         super().__init__()
-        self.levels = list(levels)
-        self.fc1, self.fc2 = nn.Linear(inp, hidden), nn.Linear(hidden, sum(levels))
-        self.ordinal = nn.ModuleList()
+        self.fc1, self.fc2 = nn.Linear(inp, hidden), nn.Linear(hidden, n_levels)
+        self.ordinal = None
         if n_frequencies:
-            for i, n in enumerate(levels):
-                self.register_buffer(
-                    f"phi_{i}", ordinal_features(n, n_frequencies), persistent=False
-                )
-                self.ordinal.append(nn.Linear(hidden, 2 * n_frequencies, bias=False))
+            self.register_buffer("phi", ordinal_features(n_levels, n_frequencies), persistent=False)
+            self.ordinal = nn.Linear(hidden, 2 * n_frequencies, bias=False)
 
-    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = F.gelu(self.fc1(x))
-        out = list(self.fc2(h).split(self.levels, dim=-1))
-        for i, proj in enumerate(self.ordinal):
-            out[i] = out[i] + proj(h) @ getattr(self, f"phi_{i}").T
-        return out
+        out = self.fc2(h)
+        return out if self.ordinal is None else out + self.ordinal(h) @ self.phi.T
 
 
 def ordinal_features(n_levels: int, n_frequencies: int) -> torch.Tensor:
@@ -171,10 +163,10 @@ class HairTransformer(nn.Module):
         ordf = cfg.ordinal_frequencies
         # the position cascade: x from f, y from f and x, z from f, x and y
         self.dec_p = nn.ModuleList(
-            Decoder(cfg.d_model + i * a, h, [n_levels[i]], ordf) for i in range(3)
+            Decoder(cfg.d_model + i * a, h, n_levels[i], ordf) for i in range(3)
         )
-        self.dec_w = Decoder(cfg.d_model + 3 * a, h, [n_levels[3]], ordf)
-        self.dec_t = Decoder(cfg.d_model + 4 * a, h, [n_levels[4]], ordf)
+        self.dec_w = Decoder(cfg.d_model + 3 * a, h, n_levels[3], ordf)
+        self.dec_t = Decoder(cfg.d_model + 4 * a, h, n_levels[4], ordf)
         self.mos_head = _mlp(cfg.d_model, h, 1)
         self.eos_head = _mlp(cfg.d_model, h, 1)
         self.apply(self._init)
@@ -275,15 +267,15 @@ class HairTransformer(nn.Module):
         """The logits of the position ``axes`` (of x, y, z), each axis decoded given the
         levels of the axes before it in ``levels`` (..., >= 2; unread for x alone)."""
         return [
-            self.dec_p[i](f if i == 0 else torch.cat([f, self.embed_attrs(levels, i)], dim=-1))[0]
+            self.dec_p[i](f if i == 0 else torch.cat([f, self.embed_attrs(levels, i)], dim=-1))
             for i in axes
         ]
 
     def width_logits(self, f: torch.Tensor, pos_levels: torch.Tensor) -> torch.Tensor:
-        return self.dec_w(torch.cat([f, self.embed_attrs(pos_levels, 3)], dim=-1))[0]
+        return self.dec_w(torch.cat([f, self.embed_attrs(pos_levels, 3)], dim=-1))
 
     def thickness_logits(self, f: torch.Tensor, pw_levels: torch.Tensor) -> torch.Tensor:
-        return self.dec_t(torch.cat([f, self.embed_attrs(pw_levels, 4)], dim=-1))[0]
+        return self.dec_t(torch.cat([f, self.embed_attrs(pw_levels, 4)], dim=-1))
 
     def stop_logits(self, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """MOS and EOS logits, (...,) each."""

@@ -237,3 +237,16 @@ def test_a_checkpoint_config_with_a_removed_option_loads_only_when_it_was_off():
         ModelConfig.from_dict({**d, "cloud_grid": 8})
 
 
+def test_an_option_that_became_the_only_behaviour_loads_only_when_it_was_on():
+    from model.config import ModelConfig, TrainConfig
+
+    d = cpu_tiny().model.to_dict()
+    on = {k: True for k in ("global_condition", "ordinal_output", "card_structure")}
+    assert ModelConfig.from_dict({**d, **on, "position_cascade": True}) == cpu_tiny().model
+    with pytest.raises(ValueError, match="position_cascade"):
+        ModelConfig.from_dict({**d, "position_cascade": False})
+    # a removed training option: off loads, on is refused
+    t = cpu_tiny().to_dict()
+    assert TrainConfig.from_dict({**t, "ema_decay": 0.0, "label_sigma": 0.0}) == cpu_tiny()
+    with pytest.raises(ValueError, match="restart_prob"):
+        TrainConfig.from_dict({**t, "restart_prob": 0.2})

@@ -130,7 +130,7 @@ def test_true_hairstyles_pass_every_rule_unchanged(built):
 
 def test_real_vroid_hairstyles_pass_every_rule_unchanged(real_vroid):
     # real hair shares roots and runs cards side by side far more than the generator's
-    # (README, "Copies"): the rules must leave it as it is too. Every valid card kept;
+    # (the copy rule): the rules must leave it as it is too. Every valid card kept;
     # each hairstyle's own control points stand in for its cloud
     params = default_params().replace(gates={"min_recall": 0.0})
     records = [

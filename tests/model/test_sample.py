@@ -392,5 +392,3 @@ def test_greedy_cascade_takes_each_axis_argmax_given_the_axes_before():
                 (lg,) = model.position_logits(f, lv[k][None], (axis,))
                 assert int(lg.argmax()) == int(lv[k, axis]), (k, axis)
             f = model.step(state, torch.tensor([POINT]), lv[k][None])
-
-

@@ -69,5 +69,3 @@ def test_ddp_two_cpu_processes(built, tmp_path):
     assert json.loads((out / "metrics.json").read_text())["steps"] == 3
     _, _, step = checkpoint.load(out / "model.safetensors")
     assert step == 3
-
-
