@@ -18,7 +18,7 @@ starts, and that start-up is printed on its own. Each rate is the median of
 ``--repeat`` builds on that cluster, printed with the slowest and fastest: this kind of
 machine's speed has been seen to swing by 1.5x from one minute to the next; the machine
 check (``benchmarks.common.machine_check``) before and after says how fast it ran. The official preprocessing's 0.85 s
-per hairstyle (issue 12, measured on this machine kind) is the anchor the rates are set
+per hairstyle (measured on this machine kind) is the anchor the rates are set
 against.
 """
 

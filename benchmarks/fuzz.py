@@ -15,7 +15,7 @@ own, 1 GiB per worker) and checks that
 - nothing on stderr, the workers' included, is a Python traceback,
 
 and prints the reasons, the peak RSS of the workers and the rate. ``--only vita`` mutates
-hair_Vita.vrm alone (the 300-mutation experiment of the issue).
+hair_Vita.vrm alone (300 mutations of one real file).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 Untrained weights (speed does not depend on them), all inference rules on, temperature
 1, one cloud; the uncached run re-encodes the whole prefix at every step, as a sampler
 without a cache must. Then seconds per hairstyle of the evaluate stage on a small build.
-For scale (issue 6): the paper's released sampler, paper config on this CPU, makes 26
+For scale: the paper's released sampler, paper config on this CPU, makes 26
 control points/s with its cache (38 ms each) and 2/s without.
 
 The floor, measured in the same run: one matrix-vector product over as many fp32 weights

@@ -7,7 +7,7 @@ file (``../shared/real-vroid/hair_Vita.vrm``; a generated character when that fo
 absent) ``--launches`` times. An audit hook, installed through a ``sitecustomize`` on the
 child's ``PYTHONPATH``, notes when the input file is first opened and which heavy
 packages are imported by then. Prints each launch, then the medians: time to the first
-read (issue 12's target: 0.5 s) and to the end of the 1-file build.
+read (the target: 0.5 s) and to the end of the 1-file build.
 
 The baseline, launched as often and alternated with the builds (this kind of machine's
 speed swings between minutes): a process that only imports the libraries the first

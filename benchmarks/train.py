@@ -7,7 +7,7 @@
 - the paper config at 8,192 tokens, batch 1, in fp32 and in bf16 autocast (AMX on
   CPUs that have it). The condition tokens are computed once per sample per step by the
   jointly trained encoder; the losses are integer-target cross entropies.
-For scale (issue 5): the paper's released model, paper config, batch 1, 8,192 points on
+For scale: the paper's released model, paper config, batch 1, 8,192 points on
 this CPU, trains at about 98 tokens/s (83 s per step, 9.7 GB).
 """
 

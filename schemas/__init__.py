@@ -163,7 +163,7 @@ CARDS_SCHEMA = _schema(
     ],
 )
 
-#: parameterize and shards: the contract of DESIGN section 4
+#: parameterize and shards: the shard rows, the README's output schema
 HAIRSTYLE_SCHEMA = _schema(
     "hairstyle",
     [

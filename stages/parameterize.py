@@ -3,7 +3,7 @@
 - Root: the card end closer to the anchor (0, y95, 0), y95 the 95th percentile of the
   cards' highest points; points run root to tip.
 - Order: cards by atan2(mean_x, mean_z) ascending (starting behind the head).
-- Width: the diagonal better aligned with the solved normal n_i (DESIGN section 5),
+- Width: the diagonal better aligned with the solved normal n_i (docs/architecture.md),
   which is the direction the inverse rebuilds the width along; thickness the other.
 - Apex side of a triangle card: which rebuilt axis (+-psi: 1, +-omega: 2) and which
   sign its apex lies on, so the original triangle can be rebuilt.

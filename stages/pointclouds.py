@@ -1,6 +1,6 @@
 """Point clouds: surface samples with normals of each accepted hairstyle.
 
-The surface is the mesh rebuilt from the control points (DESIGN section 5), so the
+The surface is the mesh rebuilt from the control points (docs/architecture.md), so the
 model is conditioned on exactly what the representation can express.
 """
 

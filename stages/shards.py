@@ -1,6 +1,6 @@
 """Shards: de-duplicated hairstyles with stable splits, the quality report, the metrics.
 
-Output layout (DESIGN section 4)::
+Output layout::
 
     OUT/shards/shard-SPLIT-00000.parquet  hairstyles of one split, HAIRSTYLE_SCHEMA, zstd
     OUT/DATASET.md                   the dataset card (pipeline/dataset/dataset_card.py)

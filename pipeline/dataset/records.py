@@ -96,7 +96,7 @@ class Cards:
 
 @dataclass(frozen=True)
 class Hairstyle:
-    """The final control-point sequence of one hairstyle (DESIGN section 4)."""
+    """The final control-point sequence of one hairstyle (the shard row)."""
 
     ident: Identity
     card_length: np.ndarray  # (c,) int64, in sequence order

@@ -1,4 +1,4 @@
-"""Control points -> card meshes: the inverse of the parameterization (DESIGN section 5).
+"""Control points -> card meshes: the inverse of the parameterization (docs/architecture.md).
 
 All functions work on every card of a hairstyle at once. Cards are given as one
 concatenated array of points plus ``lengths`` (points per card, in order); a card's
@@ -136,7 +136,7 @@ def build_mesh(
     apex_side: np.ndarray | None = None,
     fr: Frames | None = None,
 ) -> CardMesh:
-    """Card meshes from control points (DESIGN section 5).
+    """Card meshes from control points (docs/architecture.md).
 
     A point with w = t = 0 at a card end collapses its ring to one apex vertex.
     Consecutive rings are joined by 2k triangles, an apex by k; a full end ring is

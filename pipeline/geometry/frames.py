@@ -1,6 +1,6 @@
 """Per-point frames of control-point cards: tangents and the smooth solved normals.
 
-The reconstruction frame of DESIGN section 5: tangent by a five-point stencil, normals
+The reconstruction frame of docs/architecture.md: tangent by a five-point stencil, normals
 from one banded solve over all cards of a hairstyle, width direction omega = n and
 thickness direction psi = n x tau. Cards are one concatenated array of points plus
 ``lengths`` (see :mod:`pipeline.geometry.arrays`); a card's points run root to tip.
@@ -93,7 +93,7 @@ def _first_normals(points: np.ndarray, lengths: np.ndarray) -> np.ndarray:
 def solve_normals(
     points: np.ndarray, lengths: np.ndarray, *, smoothness: float = NORMAL_SMOOTHNESS
 ) -> np.ndarray:
-    """Smooth normals of all cards in one sparse (banded) solve (DESIGN section 5).
+    """Smooth normals of all cards in one sparse (banded) solve (docs/architecture.md).
 
     Minimizes ``sum n_i^T D_i n_i + lambda sum ||n_i - n_{i+1}||^2`` with
     ``D_i = d_prev d_prev^T + d_next d_next^T``; the block-tridiagonal system has
@@ -146,8 +146,8 @@ def solve_normals(
         # Cholesky solve, ab[i - j, j] = A[i, j]:
         #   row 0: the block diagonals; rows 1, 2: the blocks' lower off-diagonals;
         #   row 3: -lambda between the same coordinate of consecutive points of one card.
-        # (LAPACK's lower banded Cholesky takes 0.54 ms where its upper one takes 0.96 ms
-        # for 3,000 points; the two differ in the last bit of about half the values.)
+        # (LAPACK's lower banded Cholesky is the faster form here; the upper one differs
+        # in the last bit of about half the values, so the choice is part of the output.)
         # the entries of D_i = d_prev d_prev^T + d_next d_next^T that the band holds, on
         # coordinate columns of the unknowns only
         (px, py, pz), (nx, ny, nz) = d_prev[idx].T, d_next[idx].T

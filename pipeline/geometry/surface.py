@@ -31,9 +31,8 @@ def lower_bound(sorted_values: np.ndarray, needles: np.ndarray) -> np.ndarray:
 
     numpy searches each needle alone, a binary search from the whole range with a cache
     miss and a mispredicted branch per step, unless the needles come sorted: then it
-    starts each search from the last one's answer. Sorting 10,000 random needles, searching
-    them in order and putting the answers back in place takes 0.42 ms where the plain call
-    takes 1.15 ms on a hairstyle's ~24,000 faces (timeit); the answers are the same indices.
+    starts each search from the last one's answer, so sorting the needles, searching them
+    in order and putting the answers back in place is faster; the answers are the same.
     """
     x = np.asarray(needles)
     order = np.argsort(x)

@@ -37,10 +37,10 @@ def geometry_key(*arrays: np.ndarray) -> str:
     """A 128-bit hash of the arrays' dtypes, shapes and bytes: equal exactly when the
     geometry is.
 
-    XXH3-128, not sha256: it hashes a hairstyle's megabyte in 0.04 ms against 0.5 ms, a
-    twentieth of the file's whole chain. Two different geometries share a key by chance
-    with a probability of 2^-128 per pair; a key is not a defence against a file made to
-    collide with another (that file could only make the later of the two a duplicate).
+    XXH3-128, not sha256, for speed: it runs on every file. Two different geometries
+    share a key by chance with a probability of 2^-128 per pair; a key is not a defence
+    against a file made to collide with another (that file could only make the later of
+    the two a duplicate).
     The file's own identity stays its sha256 (``Identity.source_sha256``).
     """
     digest = xxhash.xxh3_128()

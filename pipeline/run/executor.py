@@ -22,8 +22,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-# the terminal bar: tqdm.auto would also import asyncio (and look for notebook widgets),
-# ~15-30 ms of every launch before the first file is read
+# the terminal bar: tqdm.auto would also import asyncio (and look for notebook widgets)
+# in every launch before the first file is read
 from tqdm import tqdm
 
 from pipeline.run.params import ExecutionParams
@@ -31,7 +31,7 @@ from pipeline.run.params import ExecutionParams
 log = logging.getLogger(__name__)
 
 # the bars are drawn by this process alone: a thread lock, not tqdm's default pair of a
-# thread and a multiprocessing lock, whose import is ~7 ms of every launch
+# thread and a multiprocessing lock, whose import every launch would pay
 tqdm.set_lock(threading.RLock())
 
 SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"

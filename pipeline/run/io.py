@@ -18,8 +18,7 @@ from pipeline.run.layout import report_path
 INPUT_SUFFIXES = (".vrm", ".glb", ".gltf")
 #: Parquet settings shared by every artifact (deterministic bytes for equal tables).
 #: Dictionary encoding is only worth it for strings; floating-point columns are written
-#: byte-stream-split, which zstd compresses far better and faster (point clouds: 4x
-#: faster writes, 23% smaller, measured on one cloud file).
+#: byte-stream-split, which zstd compresses better and faster.
 PARQUET_OPTIONS = {"compression": "zstd", "write_statistics": True}
 
 

@@ -25,8 +25,8 @@ PROJECT_PARAMS = Path(__file__).resolve().parents[2] / "params.yaml"
 #: keys that name where an artifact goes, not what it holds (outside the params hash)
 PATH_KEYS = ("out", "metrics", "live")
 #: libyaml's parser under PyYAML's safe constructors where PyYAML was built with it: the
-#: same values, 0.6 ms for params.yaml where the pure-Python parser takes 5.7 ms, and every
-#: command reads it twice (the project's file, then the user's)
+#: same values, several times faster, and every command reads params twice (the
+#: project's file, then the user's)
 YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 

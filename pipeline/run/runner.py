@@ -278,7 +278,7 @@ def drop_sources(task: DropTask) -> None:
     chain went on because they claimed it first (both tasks running at once). It is
     written as its task would have written it without them. One task per part, on the
     workers: they are idle between the chain and the next step."""
-    import pyarrow.compute as pc  # 40 ms of every worker's start-up, for a rare rewrite
+    import pyarrow.compute as pc  # slow to import: kept out of the workers' start-up
 
     table = schemas.read_table(task.part, task.schema)
     sources = arrow.array(list(task.sources), pa.string())

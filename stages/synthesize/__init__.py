@@ -1,4 +1,4 @@
-"""The embedded corpus: seeded VRoid-style characters with ground truth (DESIGN section 8).
+"""The embedded corpus: seeded VRoid-style characters with ground truth (docs/architecture.md).
 
 Each character is a ``.vrm`` (GLB with VRM 1.0 ``VRMC_vrm`` or VRM 0.x ``VRM``) holding a
 body mesh, a ``HairBack`` scalp cap and a ``Hair001`` node whose primitives are the

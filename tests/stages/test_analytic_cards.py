@@ -5,7 +5,7 @@ consistent frame error there would survive the end-to-end match. Here every ring
 and every face is written out by hand: an arc of a circle in the x-y plane, diamonds
 whose width lies along the arc's binormal (z) and whose thickness lies along its
 in-plane normal, and isosceles triangles with the base along z. For a planar curve the
-solved normal of DESIGN section 5 is the binormal, so the expected width, thickness and
+solved normal of docs/architecture.md is the binormal, so the expected width, thickness and
 control points are known exactly.
 """
 
