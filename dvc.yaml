@@ -1,18 +1,18 @@
-# The AnimeHair data path: one stage per step (DESIGN section 3). Paths come from params.yaml;
+# The AnimeHair data path: one stage per step (docs/architecture.md). Paths come from params.yaml;
 # each stage's deps are every project module its command imports (tests/test_dvc_deps.py).
 stages:
   synthesize:
     cmd: python -m stages.synthesize
     deps:
-    - pipeline/geometry/arrays.py
-    - pipeline/geometry/cards.py
-    - pipeline/run/executor.py
-    - pipeline/geometry/frames.py
     - pipeline/formats/glb.py
     - pipeline/formats/gltf.py
+    - pipeline/geometry/arrays.py
+    - pipeline/geometry/cards.py
+    - pipeline/geometry/frames.py
     - pipeline/geometry/libm.py
-    - pipeline/run/params.py
     - pipeline/geometry/shapes.py
+    - pipeline/run/executor.py
+    - pipeline/run/params.py
     - schemas/__init__.py
     - stages/synthesize/
     params:
@@ -36,14 +36,14 @@ stages:
     cmd: python -m stages.extract
     deps:
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/gltf.py
+    - pipeline/formats/provenance.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
-    - pipeline/formats/gltf.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/extract.py
@@ -64,15 +64,15 @@ stages:
   merge:
     cmd: python -m stages.merge
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/merge.py
@@ -86,15 +86,15 @@ stages:
   split:
     cmd: python -m stages.split
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/split.py
@@ -104,15 +104,16 @@ stages:
   units:
     cmd: python -m stages.units
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
+    - pipeline/geometry/rings.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - pipeline/run/runner.py
     - schemas/__init__.py
     - stages/units.py
@@ -124,17 +125,17 @@ stages:
   gates:
     cmd: python -m stages.gates
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
+    - pipeline/geometry/shapes.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - pipeline/run/runner.py
-    - pipeline/geometry/shapes.py
     - schemas/__init__.py
     - stages/gates.py
     - ${units.out}
@@ -147,17 +148,17 @@ stages:
   standardize:
     cmd: python -m stages.standardize
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
+    - pipeline/geometry/shapes.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - pipeline/run/runner.py
-    - pipeline/geometry/shapes.py
     - schemas/__init__.py
     - stages/standardize.py
     - ${gates.out}
@@ -166,18 +167,18 @@ stages:
   parameterize:
     cmd: python -m stages.parameterize
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
+    - pipeline/geometry/frames.py
+    - pipeline/geometry/shapes.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
-    - pipeline/geometry/frames.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - pipeline/run/runner.py
-    - pipeline/geometry/shapes.py
     - schemas/__init__.py
     - stages/parameterize.py
     - ${standardize.out}
@@ -188,16 +189,16 @@ stages:
   shards:
     cmd: python -m stages.shards
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
     - pipeline/dataset/dataset_card.py
-    - pipeline/run/io.py
-    - pipeline/run/layout.py
-    - pipeline/run/params.py
-    - pipeline/formats/provenance.py
     - pipeline/dataset/records.py
     - pipeline/dataset/render.py
     - pipeline/dataset/statistics.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
     - schemas/__init__.py
     - stages/shards.py
     - ${parameterize.out}
@@ -233,18 +234,18 @@ stages:
   pointclouds:
     cmd: python -m stages.pointclouds
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
     - pipeline/geometry/cards.py
-    - pipeline/run/executor.py
     - pipeline/geometry/frames.py
+    - pipeline/geometry/libm.py
+    - pipeline/geometry/surface.py
+    - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
-    - pipeline/geometry/libm.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
-    - pipeline/geometry/surface.py
     - schemas/__init__.py
     - stages/pointclouds.py
     - ${shards.out}
@@ -256,13 +257,13 @@ stages:
   stats:
     cmd: python -m stages.stats
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/render.py
+    - pipeline/dataset/statistics.py
+    - pipeline/geometry/arrays.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/dataset/render.py
-    - pipeline/dataset/statistics.py
     - schemas/__init__.py
     - stages/stats.py
     - ${shards.out}
@@ -275,17 +276,17 @@ stages:
   report:
     cmd: python -m stages.report
     deps:
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
-    - pipeline/run/executor.py
     - pipeline/dataset/html_report.py
-    - pipeline/run/io.py
-    - pipeline/run/layout.py
-    - pipeline/run/params.py
-    - pipeline/formats/provenance.py
     - pipeline/dataset/records.py
     - pipeline/dataset/render.py
     - pipeline/dataset/statistics.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
+    - pipeline/run/executor.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
     - schemas/__init__.py
     - stages/report.py
     - ${shards.out}
@@ -296,10 +297,10 @@ stages:
     deps:
     - model/
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/records.py
+    - pipeline/formats/provenance.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
-    - pipeline/formats/provenance.py
-    - pipeline/dataset/records.py
     - schemas/__init__.py
     - stages/train.py
     - ${shards.out}
@@ -320,21 +321,21 @@ stages:
     cmd: python -m stages.evaluate
     deps:
     - model/
-    - pipeline/geometry/arrays.py
     - pipeline/dataset/arrow.py
-    - pipeline/geometry/cards.py
     - pipeline/dataset/export.py
-    - pipeline/geometry/frames.py
-    - pipeline/run/io.py
-    - pipeline/run/layout.py
-    - pipeline/geometry/libm.py
-    - pipeline/run/params.py
-    - pipeline/formats/provenance.py
     - pipeline/dataset/readers.py
     - pipeline/dataset/records.py
     - pipeline/dataset/render.py
+    - pipeline/formats/provenance.py
+    - pipeline/geometry/arrays.py
+    - pipeline/geometry/cards.py
+    - pipeline/geometry/frames.py
+    - pipeline/geometry/libm.py
     - pipeline/geometry/shapes.py
     - pipeline/geometry/surface.py
+    - pipeline/run/io.py
+    - pipeline/run/layout.py
+    - pipeline/run/params.py
     - schemas/__init__.py
     - stages/evaluate.py
     - ${train.out}

@@ -90,7 +90,9 @@ execution:
 train:
   out: data/model
   config: cpu_tiny
-  max_steps: null           # null: the preset's own (tiny: 300)
+  # A demonstration: enough steps to show the path works, not a model that beats a random
+  # training hairstyle (the README's "Training for real" trains one). null: the preset's own
+  max_steps: 60
   live: dvclive
 
 evaluate:
