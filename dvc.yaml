@@ -30,6 +30,17 @@ stages:
     - synthesize.share_no_hair
     - synthesize.share_nan
     - synthesize.share_duplicate
+    - synthesize.style_long_straight
+    - synthesize.style_bob
+    - synthesize.style_short_spiky
+    - synthesize.style_ponytail
+    - synthesize.style_twin_tails
+    - synthesize.style_side_buns
+    - synthesize.style_wavy_long
+    - synthesize.style_hime
+    - synthesize.bangs_swept
+    - synthesize.bangs_parted
+    - synthesize.bangs_asymmetric
     outs:
     - ${synthesize.out}
   extract:
@@ -58,6 +69,8 @@ stages:
     - extract.max_nodes
     - extract.max_primitives
     - extract.partition_size
+    - extract.hair_only_extent
+    - extract.hair_only_top_z
     - license.require
     outs:
     - ${extract.out}
@@ -212,6 +225,8 @@ stages:
     - extract.max_nodes
     - extract.max_primitives
     - extract.partition_size
+    - extract.hair_only_extent
+    - extract.hair_only_top_z
     - license.require
     - merge.tolerance
     - merge.min_face_area

@@ -19,6 +19,18 @@ synthesize:
   share_no_hair: 0.01
   share_nan: 0.01
   share_duplicate: 0.02
+  # the style mix (relative weights) and the bang variants (shares; the rest straight)
+  style_long_straight: 0.1
+  style_bob: 0.25
+  style_short_spiky: 0.15
+  style_ponytail: 0.1
+  style_twin_tails: 0.1
+  style_side_buns: 0.1
+  style_wavy_long: 0.1
+  style_hime: 0.1
+  bangs_swept: 0.25
+  bangs_parted: 0.25
+  bangs_asymmetric: 0.15
 
 extract:
   out: data/extract
@@ -31,6 +43,10 @@ extract:
   max_nodes: 65536
   max_primitives: 4096
   partition_size: 32
+  # hair-only files: a standard VRoid character's extent (real skeletons: 1.65-1.81 m)
+  # and where its hair's top centre lies (real skeleton-framed files: z -0.003 to -0.019)
+  hair_only_extent: 1.7
+  hair_only_top_z: -0.01
 
 license:
   require: []               # e.g. [redistribution, modification]: reject files that do not grant them

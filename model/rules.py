@@ -41,20 +41,22 @@ class SampleConfig:
     #: points of the card fitted by the extrapolating spline
     spline_window: int = 8
     eos_after_cards: int = 10
-    #: a card whose first ``copy_points`` points repeat, level for level, the first points
-    #: of an earlier card of the same hairstyle is a copy (0: off). Greedy decoding falls
-    #: into loops, the same card from the same root again and again, and no true card is
-    #: one (tests/model/test_oracle.py). A copy ends at once (MOS), is left out of the
-    #: output, and the next root is drawn at ``copy_temperature`` (docs/experiments.md)
+    #: a card whose first ``copy_points`` points repeat, level for level in all five
+    #: attributes, the first points of an earlier card of the same hairstyle is a copy (0:
+    #: off). Greedy decoding falls into loops, the same card from the same root again and
+    #: again, and no true card is one (tests/model/test_oracle.py; real layered cards
+    #: share up to 10 points' positions, never their widths too). A copy ends at once
+    #: (MOS), is left out of the output, and the next root is drawn at
+    #: ``copy_temperature`` (docs/experiments.md)
     copy_points: int = 6
     copy_temperature: float = 1.0
     root_check: bool = True
     root_threshold: float = 0.03
     root_candidates: int = 10
     length_norm: bool = True
-    resample_over: int = 90
-    resample_to: int = 90
-    hard_stop: int = 100
+    resample_over: int = 127
+    resample_to: int = 127
+    hard_stop: int = 128
 
 
 EVENTS = ("mos", "spline_stop", "root_fixed", "hard_stop", "eos_ignored", "copy")
@@ -97,7 +99,7 @@ class Rules:
         self.cards: list[list[list[np.ndarray]]] = [[] for _ in range(b)]
         self.current: list[list[np.ndarray]] = [[] for _ in range(b)]
         # the copy rule: each sequence's card openings (the bytes of the first
-        # ``copy_points`` position levels), whether its open card is a copy, and whether its
+        # ``copy_points`` points' levels), whether its open card is a copy, and whether its
         # next root is drawn at ``copy_temperature``
         self.openings: list[set[bytes]] = [set() for _ in range(b)]
         self.copying = np.zeros(b, dtype=bool)
@@ -199,7 +201,7 @@ class Rules:
     def _check_copy(self, i: int, m: int) -> None:
         """Mark sequence i's open card, ``m`` points long, a copy if it opens as an earlier
         card did; else remember its opening."""
-        key = np.asarray(self.current[i])[:, :3].tobytes()
+        key = np.asarray(self.current[i]).tobytes()
         if key in self.openings[i]:
             self.copying[i] = True
             self.events[i, EVENTS.index("copy")] += 1

@@ -18,16 +18,15 @@ each switchable:
   batch stay in step).
 
 The paper's length thresholds (80 / 80 / 100) come from its data, whose cards have 20-60
-points. Ours have up to 90 (the embedded corpus' longest back hair), and a rule that
-changes true cards is wrong for our normalization (tests/model/test_oracle.py feeds the
-true sequences through every rule): the defaults resample only cards longer than any in
-the data and stop at 100.
+points. Real VRoid cards run to 124 points in the character frame (a long twin tail),
+and a rule that changes true cards is wrong (tests/model/test_oracle.py feeds the true
+sequences through every rule): the defaults resample only cards longer than any in the
+data and stop at 128, the card-position embedding's size.
 
 The decoding interface a model offers (:class:`model.network.HairTransformer`):
 ``start(clouds) -> (f, state)``, ``step(state, kinds, levels) -> f``,
 ``stop_logits(f) -> (mos, eos)``, ``position_logits(f, levels, axes)``,
-``width_logits(f, levels)``, ``thickness_logits(f, levels)``, ``position_cascade`` (whether
-an axis' logits depend on the levels of the axes before it) and ``cfg.tokenizer``.
+``width_logits(f, levels)``, ``thickness_logits(f, levels)`` and ``cfg.tokenizer``.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "1.2"
 
 #: schema-metadata keys
 META_SCHEMA_VERSION = b"animehair.schema_version"
@@ -64,8 +64,13 @@ class Status(enum.StrEnum):
 
 
 class NormSource(enum.StrEnum):
+    """What gave a hairstyle its frame: the whole character's box, its skeleton's, a
+    standard character's for a hair-only file in metres (schema 1.2), or the hair's own
+    box (a hair-only file whose size is no plausible hair's in metres)."""
+
     CHARACTER = "character"
     SKELETON = "skeleton"
+    STANDARD = "standard"
     HAIR = "hair"
 
 
@@ -212,7 +217,10 @@ HAIRSTYLE_FIELD_DOCS = {
     "thickness": ("normalized", "the other diagonal (triangles: twice the height)"),
     "norm_center": ("metres", "centre of the character box in the file's frame"),
     "norm_scale": ("1/metres", "normalized = (metres - norm_center) * norm_scale"),
-    "norm_source": ("", "what gave the box: character, skeleton or hair"),
+    "norm_source": (
+        "",
+        "what gave the box: character, skeleton, standard (hair-only, metres) or hair",
+    ),
     "title": ("", "title of the character (VRM meta)"),
     "authors": ("", "authors, '; '-separated (VRM meta, or the glTF asset copyright)"),
     "license": ("", "license name (VRM 0.x licenseName, or the VRM 1.0 license)"),

@@ -3,7 +3,9 @@
 Canonical frame: y up, the character facing +z, centred on its whole bounding box (all
 mesh vertices and all node positions) and scaled so its largest extent is 1. VRM 0.x
 characters face -z and are turned 180 degrees about y; humanoid bones, where mapped,
-decide over the version.
+decide over the version. A file of hair alone, without body or skeleton, is placed by
+its metres (glTF's unit) in the frame of a standard character: ``extract.hair_only_extent``
+for the extent, the hair's top centre at (0, 0.5, ``extract.hair_only_top_z``).
 """
 
 from __future__ import annotations
@@ -198,6 +200,11 @@ def _faces_minus_z(doc: Document, worlds: dict[int, np.ndarray]) -> bool:
     return vrm_version(doc) == "0.x"
 
 
+#: the extents (metres) a hair-only file may have and still be read as metres: from a
+#: short cut's 0.15 m to hair longer than a tall character; outside, the hair's own box
+HAIR_METRES = (0.05, 3.0)
+
+
 def extract_document(
     doc: Document, source: str, sha256: str, p: ExtractParams, prov: Provenance = UNKNOWN
 ) -> HairMesh:
@@ -252,6 +259,13 @@ def extract_document(
     scale = 1.0 / extent
     faces_minus_z = _faces_minus_z(doc, worlds)
     rot = ROT_Y180 if faces_minus_z else np.eye(3)
+    if source_kind == NormSource.HAIR and HAIR_METRES[0] <= extent <= HAIR_METRES[1]:
+        # hair alone, in glTF's metres: the frame of a standard character whose hair's
+        # top centre is where a VRoid character's is
+        source_kind = NormSource.STANDARD
+        scale = 1.0 / p.hair_only_extent
+        top = np.array([center[0], hi[1], center[2]])
+        center = top - rot.T @ np.array([0.0, 0.5, p.hair_only_top_z]) / scale
     normalized = (vertices - center) * scale
     if faces_minus_z:  # (the identity's product would only cost a pass)
         normalized = normalized @ rot.T

@@ -1,5 +1,7 @@
 """Merge: weld vertices closer than a tolerance, drop degenerate and duplicate faces.
 
+The tolerance is ``merge.tolerance`` times the hair's largest extent.
+
 glTF exports split vertices along UV seams, so cards are not watertight until the
 copies are welded. Clusters are the connected components of the "closer than the
 tolerance" graph, so the result does not depend on where a grid cell boundary falls;
@@ -307,11 +309,15 @@ def merge_vertices_pymeshlab(
 
 
 def merge_mesh(mesh: HairMesh, p: MergeParams) -> HairMesh | Rejected:
+    # the tolerance is a fraction of the hair's own extent, whichever frame holds it:
+    # two cards of real hair may come within a few micrometres of each other
+    v = mesh.vertices
+    extent = float((v.max(0) - v.min(0)).max()) if len(v) else 0.0
     try:
         verts, faces = merge_vertices(
             mesh.vertices,
             mesh.faces,
-            tolerance=p.tolerance,
+            tolerance=p.tolerance * (extent if extent > 0 else 1.0),
             min_area=p.min_face_area,
             max_cell_vertices=p.max_cell_vertices,
         )

@@ -55,6 +55,19 @@ class SynthesizeParams:
     share_no_hair: float
     share_nan: float
     share_duplicate: float
+    #: the style mix (stages/synthesize/styles.py): relative weights, normalized
+    style_long_straight: float
+    style_bob: float
+    style_short_spiky: float
+    style_ponytail: float
+    style_twin_tails: float
+    style_side_buns: float
+    style_wavy_long: float
+    style_hime: float
+    #: shares of the bang variants; the rest are straight
+    bangs_swept: float
+    bangs_parted: float
+    bangs_asymmetric: float
 
 
 @dataclass(frozen=True)
@@ -78,6 +91,11 @@ class ExtractParams:
     max_primitives: int
     #: input files per partition (one output part each)
     partition_size: int
+    #: hair-only files (no body, no skeleton) are placed by their metres: the largest
+    #: extent of the character they stand for (metres) ...
+    hair_only_extent: float
+    #: ... and the normalized z of their hair's top centre (x is 0, y the top, 0.5)
+    hair_only_top_z: float
 
 
 @dataclass(frozen=True)
@@ -97,7 +115,7 @@ class LicenseParams:
 @dataclass(frozen=True)
 class MergeParams:
     out: str
-    #: merge distance in normalized units
+    #: merge distance as a fraction of the hair's largest extent
     tolerance: float
     #: faces of smaller area (normalized units^2) are degenerate
     min_face_area: float

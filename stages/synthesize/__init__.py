@@ -29,11 +29,13 @@ from stages.synthesize.design import (
     BODY_HEIGHT,
     HEAD_CENTER,
     HEAD_RADIUS,
+    SKELETON,
     Character,
     design_hairstyle,
 )
+from stages.synthesize.styles import BANGS, STYLES
 from stages.synthesize.terms import draw_terms
-from stages.synthesize.truth import PAPER_GATES, expected
+from stages.synthesize.truth import PAPER_GATES, expected, guard_triangles
 from stages.synthesize.tubes import build_hair, uv_seam
 from stages.synthesize.vrm import (
     GENERATOR,
@@ -61,6 +63,22 @@ FILE_LEVEL = {
 }
 
 
+def draw_style(rng, p: SynthesizeParams) -> tuple[str, str]:
+    """A style by the params' mix and a bang variant by their shares."""
+    weights = np.array([getattr(p, f"style_{s}") for s in STYLES], dtype=np.float64)
+    if weights.sum() <= 0:
+        raise ValueError("synthesize: every style_* weight is 0")
+    style = STYLES[int(rng.choice(len(STYLES), p=weights / weights.sum()))]
+    u, bangs = rng.random(), "straight"
+    for variant in BANGS:
+        share = getattr(p, f"bangs_{variant}")
+        if u < share:
+            bangs = variant
+            break
+        u -= share
+    return style, bangs
+
+
 def design_character(rng, index: int, kind: Kind, p: SynthesizeParams) -> Character:
     height = float(rng.uniform(1.45, 1.75))
     scale = height / BODY_HEIGHT
@@ -69,10 +87,12 @@ def design_character(rng, index: int, kind: Kind, p: SynthesizeParams) -> Charac
     char.skinned = bool(rng.random() < p.share_skinned)
     if kind == Kind.NO_HAIR:
         return char
-    n_cards = 145 if kind == Kind.TOO_MANY_POINTS else int(rng.integers(25, 100))
-    char.cards = design_hairstyle(rng, scale, n_cards=n_cards, tri_share=float(rng.uniform(0, 0.5)))
+    char.style, bangs = draw_style(rng, p)
+    char.cards = design_hairstyle(rng, scale, style=char.style, bangs=bangs)
     if kind == Kind.TOO_MANY_POINTS:
-        for d in char.cards:  # long enough cards for > 6000 points in all
+        while len(char.cards) < 145:  # enough cards, long enough, for > 6000 points in all
+            char.cards += design_hairstyle(rng, scale, style=char.style, bangs=bangs)
+        for d in char.cards:
             if len(d.points) < 45:
                 n = 45
                 s = np.linspace(0, 1, n)
@@ -100,6 +120,8 @@ def synthesize_character(
     hair_parts = []
     hair = None
     if char.cards:
+        joints = np.array([pos for *_, pos in SKELETON]) * scale
+        guard_triangles(char.cards, np.concatenate([body[0], cap[0], joints]))
         center0 = np.array([0.0, 0.8 * scale, 0.0])
         hair = break_topology(char.cards, build_hair(char.cards, center0))
         verts, faces, uv = uv_seam(hair)
@@ -126,6 +148,7 @@ def synthesize_character(
     truth: dict = {
         "file": f"{char.name}.vrm",
         "kind": kind,
+        "style": char.style,
         "vrm_version": "0.x" if char.vrm0 else "1.0",
         "terms": {**terms, "generator": GENERATOR},
         "skinned": char.skinned,

@@ -76,8 +76,6 @@ class Oracle:
         out[torch.arange(len(kind)), torch.from_numpy(levels[:, attribute])] = SURE
         return out
 
-    position_cascade = False
-
     def position_logits(self, f, levels=None, axes=(0, 1, 2)):
         return [self._one_hot(f, a) for a in axes]
 

@@ -248,18 +248,23 @@ def test_evaluate_draws_the_baselines_from_another_build(built, real_vroid, para
     from animehair.cli import main
     from model import checkpoint
     from pipeline.dataset.readers import iter_hairstyles
+    from tests.conftest import REAL_FILES
 
+    files = tmp_path / "files"  # the four VRM files (not the hair-only ones below them)
+    files.mkdir()
+    for name in REAL_FILES:
+        (files / name).symlink_to(real_vroid / name)
     real = tmp_path / "real"
-    build(real_vroid, real, params.replace(shards={"test_size": 4, "val_size": 0}))
+    build(files, real, params.replace(shards={"test_size": 4, "val_size": 0}))
     tests = [h.ident.source for h in iter_hairstyles(real, split="test")]
-    assert tests == ["hair_Vita.vrm"]  # the one real file the recall gate lets through
+    assert tests == ["hair_Vita.vrm"]  # the one of them the recall gate lets through
     torch.manual_seed(0)
     ckpt = checkpoint.save(
         tmp_path / "m.safetensors", HairTransformer(cpu_tiny().model), cpu_tiny(), step=0
     )
     ev = tmp_path / "ev"
     argv = ["evaluate", "--checkpoint", str(ckpt), "--shards", str(real / "shards")]
-    argv += ["--train-shards", str(built / "shards"), "--input-dir", str(real_vroid)]
+    argv += ["--train-shards", str(built / "shards"), "--input-dir", str(files)]
     assert main([*argv, "--out", str(ev), "--max-tokens", "30"]) == 0
     train_ids = {h.ident.hairstyle_id for h in iter_hairstyles(built, split="train")}
     row = pq.read_table(ev / "per_hairstyle.parquet").to_pylist()[0]

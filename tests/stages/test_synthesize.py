@@ -6,12 +6,18 @@ import hashlib
 import json
 
 import numpy as np
+import pytest
 
 from animehair.build import render_preview
 from pipeline.formats.gltf import load_document
 from stages.synthesize import Kind, corpus_plan, synthesize, synthesize_character
+from stages.synthesize.styles import MAX_POINTS, MIN_POINTS, STYLES
 from stages.synthesize.vrm import BODY_NAME, HAIR_NODE, HAIRBACK_NAME
 from tests.conftest import small_params
+from tests.truth import card_errors, load_truths, read_shards
+
+#: the pipeline's control points against the truth's (normalized units)
+TRUTH_TOL = 1e-5
 
 
 def _digest(folder):
@@ -76,9 +82,10 @@ def test_hairstyles_look_like_vroid_hair(corpus):
         if truth["kind"] != "clean":
             continue
         cards = truth["cards"]
-        assert 25 <= len(cards) <= 130
+        assert 25 <= len(cards) <= 160
         lengths = [len(c["points"]) for c in cards]
-        assert min(lengths) >= 20 and max(lengths) <= 90
+        assert min(lengths) >= MIN_POINTS and max(lengths) <= MAX_POINTS
+        assert truth["style"] in STYLES
         assert {c["shape"] for c in cards} <= {"diamond", "triangle"}
         assert truth["recall"] == 1.0
 
@@ -102,3 +109,26 @@ def test_stage_skips_when_input_is_real_data(tmp_path):
     )
     main(p)
     assert (tmp_path / "c" / "SKIPPED").exists() and not list((tmp_path / "c").glob("*.vrm"))
+
+
+@pytest.mark.parametrize("style", STYLES)
+def test_every_style_is_found_exactly_by_the_data_path(style, tmp_path):
+    """Two clean characters of one style (and each bang variant across the styles):
+    the data path finds exactly the truth's cards, points, widths and shapes."""
+    from animehair.build import build
+
+    p = small_params(n=2, seed=STYLES.index(style))
+    only = {f"style_{s}": float(s == style) for s in STYLES}
+    zero = {f"share_{k}": 0.0 for k in Kind if k != Kind.CLEAN}
+    p = p.replace(synthesize={**only, **zero}, shards={"test_size": 0, "val_size": 0})
+    synthesize(tmp_path / "c", p.synthesize)
+    truths = load_truths(tmp_path / "c")
+    assert {t["style"] for t in truths.values()} == {style}
+    build(tmp_path / "c", tmp_path / "b", p, pointclouds=False)
+    shards = read_shards(tmp_path / "b")
+    assert sorted(shards) == sorted(s for s, t in truths.items() if t["status"] == "accepted")
+    assert shards, "no character of the style was accepted"
+    for src, h in shards.items():
+        err = card_errors(h, truths[src])
+        assert max(err["position"], err["width"], err["thickness"]) < TRUTH_TOL, (src, err)
+        assert err["shapes_match"] and err["apex_match"], (src, err)

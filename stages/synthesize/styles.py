@@ -1,0 +1,497 @@
+"""A hairstyle grammar modelled on how VRoid Studio builds hair: groups of cards.
+
+VRoid Studio makes hair from groups, each a guide on or off the scalp with a count of
+cards and their parameters (length and its spread, curl and wave, bend in or out, taper,
+width). A style here is a mix of such groups laid on a head whose size varies:
+
+- ``shell``: the hair's mass, cards from the crown down over the scalp, leaving it at a
+  hair line and falling from there (straight, layered, a bob curling under, short spiky
+  cards standing off the head, waves);
+- ``bangs``: from the crown over the forehead (straight, swept, parted or asymmetric);
+- ``side``: locks in front of the ears;
+- ``tail``: ponytails and twin tails gathered at a tie and hanging from it;
+- ``bun``: cards wrapped round a sphere at the side of the head;
+- ``ahoge``: a card that rises from the crown and arches over.
+
+Every card is a :class:`~stages.synthesize.design.CardDesign`: control points in metres,
+root first, widths and thicknesses per point. Only :mod:`pipeline.geometry.libm` and
+:mod:`math` give transcendental values, so the designs are the same on every CPU.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.geometry import libm
+from stages.synthesize.design import HEAD_CENTER, HEAD_RADIUS, CardDesign
+
+#: the styles of the embedded corpus; ``synthesize.style_<name>`` is each one's share
+STYLES = (
+    "long_straight",
+    "bob",
+    "short_spiky",
+    "ponytail",
+    "twin_tails",
+    "side_buns",
+    "wavy_long",
+    "hime",
+)
+#: the bang variants; ``synthesize.bangs_<name>`` are the shares, the rest straight
+BANGS = ("swept", "parted", "asymmetric")
+#: dense steps of a card's centreline before it is resampled at its ring spacing
+STEPS = 240
+#: the fewest control points of a card (its rings and an apex tip)
+MIN_POINTS = 5
+#: the most control points of a card
+MAX_POINTS = 90
+UP = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Head:
+    """Where the hair grows: a sphere (metres) and the character's scale."""
+
+    center: np.ndarray
+    radius: float
+    scale: float
+
+
+@dataclass(frozen=True)
+class Strand:
+    """One card's centreline: on the scalp shell from its root to its hair line, then free.
+
+    Angles in radians. The root sits at polar angle ``theta0`` from the top of the head
+    and azimuth ``phi0`` (0: the face, +pi/2: the character's left, +x). On the shell the
+    card follows its meridian to ``theta_exit``; from there its direction, measured from
+    straight down in the vertical plane it faces, starts as the shell's tangent plus
+    ``takeoff`` (outwards) and relaxes over ``droop`` metres towards ``fall``; over the
+    last ``1 - curl_from`` of the free length it turns by ``curl`` towards the head (a tip
+    curling under). ``sweep`` turns the card sideways (azimuth change over its length),
+    ``wave_amp`` / ``wave_freq`` waves it from side to side.
+    """
+
+    theta0: float
+    phi0: float
+    length: float
+    theta_exit: float
+    lift: float = 0.0
+    takeoff: float = 0.0
+    droop: float = 0.03
+    fall: float = 0.0
+    curl: float = 0.0
+    curl_from: float = 0.6
+    sweep: float = 0.0
+    wave_amp: float = 0.0
+    wave_freq: float = 0.0
+    wave_phase: float = 0.0
+
+
+def _out(phi: np.ndarray) -> np.ndarray:
+    """(n, 3) horizontal unit vectors of azimuth ``phi``."""
+    return np.stack([libm.sin(phi), np.zeros_like(phi), libm.cos(phi)], axis=1)
+
+
+def _side(phi: np.ndarray) -> np.ndarray:
+    return np.stack([libm.cos(phi), np.zeros_like(phi), -libm.sin(phi)], axis=1)
+
+
+def _smooth(x: np.ndarray) -> np.ndarray:
+    """0 below 0, 1 above 1, smooth in between."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def centreline(head: Head, st: Strand) -> np.ndarray:
+    """(STEPS + 1, 3) dense points of a strand, metres, root first."""
+    r = head.radius + st.lift
+    s = np.linspace(0.0, st.length, STEPS + 1)
+    ds = st.length / STEPS
+    phi = st.phi0 + st.sweep * s / st.length
+    on_len = min(max(r * (st.theta_exit - st.theta0), 0.0), st.length)
+    on = s <= on_len
+    theta = st.theta0 + np.minimum(s, on_len) / r
+    sin_t, cos_t = libm.sin(theta), libm.cos(theta)
+    pts = np.empty((len(s), 3))
+    pts[on] = head.center + r * (sin_t[on, None] * _out(phi[on]) + cos_t[on, None] * UP)
+    free = ~on
+    if free.any():
+        sf = s[free] - on_len
+        free_len = max(st.length - on_len, 1e-9)
+        g_exit = math.pi / 2 - min(st.theta_exit, st.theta0 + st.length / r) + st.takeoff
+        gamma = st.fall + (g_exit - st.fall) * libm.exp(-sf / max(st.droop, 1e-6))
+        gamma = gamma - st.curl * _smooth((sf / free_len - st.curl_from) / (1 - st.curl_from))
+        step = ds * (libm.sin(gamma)[:, None] * _out(phi[free]) - libm.cos(gamma)[:, None] * UP)
+        start = pts[np.flatnonzero(on)[-1]] if on.any() else head.center + r * UP
+        pts[free] = start + np.cumsum(step, axis=0)
+    if st.wave_amp:
+        ramp = _smooth(s / (0.25 * st.length))
+        wave = (
+            st.wave_amp
+            * ramp
+            * libm.sin(2 * math.pi * st.wave_freq * s / st.length + st.wave_phase)
+        )
+        pts += wave[:, None] * _side(phi)
+    return pts
+
+
+def resample(dense: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points at equal arc length along a dense polyline."""
+    seg = np.linalg.norm(np.diff(dense, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    target = np.linspace(0.0, arc[-1], n)
+    return np.stack([np.interp(target, arc, dense[:, i]) for i in range(3)], axis=1)
+
+
+@dataclass(frozen=True)
+class Look:
+    """What every card of one hairstyle shares: ring spacing, sizes, triangle share."""
+
+    spacing: float
+    width: float
+    thickness: float
+    tri_share: float
+    volume: float
+
+
+def card(
+    rng,
+    points: np.ndarray,
+    look: Look,
+    *,
+    width: float = 1.0,
+    taper: float = 0.8,
+    apex: float = 0.5,
+    k: int | None = None,
+) -> CardDesign:
+    """A card along ``points`` (dense), resampled at the look's spacing."""
+    arc = float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+    n = int(np.clip(round(arc / look.spacing) + 1, MIN_POINTS, MAX_POINTS))
+    pts = resample(points, n)
+    u = np.linspace(0.0, 1.0, n)
+    w0 = look.width * width * rng.uniform(0.75, 1.25)
+    t0 = look.thickness * rng.uniform(0.75, 1.25)
+    w = w0 * (1.0 - taper * libm.power(u, 1.3))
+    t = t0 * (1.0 - 0.6 * u)
+    if rng.random() < apex:
+        w[-1] = t[-1] = 0.0
+    if k is None:
+        k = 3 if rng.random() < look.tri_share else 4
+    return CardDesign(pts, w, t, k=k)
+
+
+def _arc(rng, head: Head, look: Look, st: Strand, **kw) -> CardDesign:
+    return card(rng, centreline(head, st), look, **kw)
+
+
+def on_scalp(head: Head, lift: float, theta0: float, theta_exit: float) -> float:
+    """The arc (metres) a card runs on the scalp shell from its root to its hair line."""
+    return (head.radius + lift) * max(theta_exit - theta0, 0.0)
+
+
+def shell(
+    rng,
+    head: Head,
+    look: Look,
+    n: int,
+    *,
+    phi_from: float,
+    phi_to: float,
+    length,
+    exit_,
+    width: float = 1.0,
+    **strand,
+) -> list[CardDesign]:
+    """``n`` cards from the crown, their azimuths spread over [phi_from, phi_to];
+    ``exit_(phi)`` gives each card's hair line and ``length(phi)`` its length below it."""
+    out = []
+    for j in range(n):
+        phi = phi_from + (j + rng.uniform(0.2, 0.8)) / n * (phi_to - phi_from)
+        theta0, theta_exit = rng.uniform(0.05, 0.65), exit_(phi) + rng.normal(0.0, 0.05)
+        lift = look.volume * rng.uniform(0.5, 1.5)
+        st = Strand(
+            theta0=theta0,
+            phi0=phi,
+            length=on_scalp(head, lift, theta0, theta_exit) + length(phi) * rng.uniform(0.9, 1.1),
+            theta_exit=theta_exit,
+            lift=lift,
+            **{k: (v(rng) if callable(v) else v) for k, v in strand.items()},
+        )
+        out.append(_arc(rng, head, look, st, width=width))
+    return out
+
+
+def back_weight(phi: float) -> float:
+    """0 at the face, 1 at the back of the head."""
+    return (1.0 - math.cos(phi)) / 2.0
+
+
+def bangs(rng, head: Head, look: Look, variant: str) -> list[CardDesign]:
+    """Cards over the forehead, ending above the eyes (or over one, asymmetric)."""
+    sc = head.scale
+    n = int(rng.integers(6, 15))
+    spread = rng.uniform(0.8, 1.25)
+    part = rng.uniform(-0.5, 0.5)
+    sweep_all = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.7)
+    long_side = rng.choice([-1.0, 1.0])
+    base = rng.uniform(0.03, 0.07) * sc  # fall below the hair line
+    out = []
+    for j in range(n):
+        phi = -spread + (j + rng.uniform(0.3, 0.7)) / n * 2 * spread
+        fall_len, sweep = base, 0.0
+        if variant == "swept":
+            sweep = sweep_all
+            fall_len = base * (
+                1.0 + 0.8 * (phi * math.copysign(1.0, sweep_all) + spread) / (2 * spread)
+            )
+        elif variant == "parted":
+            sweep = math.copysign(rng.uniform(0.2, 0.5), phi - part)
+            fall_len = base * (0.8 + 0.6 * min(abs(phi - part) / spread, 1.0))
+        elif variant == "asymmetric":
+            fall_len = base * (2.2 if phi * long_side > 0 else 0.7)
+        theta_exit = rng.uniform(1.05, 1.3)
+        theta0 = rng.uniform(0.02, 0.3)
+        r = head.radius + look.volume
+        st = Strand(
+            theta0=theta0,
+            phi0=phi,
+            length=r * (theta_exit - theta0) + fall_len * rng.uniform(0.85, 1.15),
+            theta_exit=theta_exit,
+            lift=look.volume * rng.uniform(0.5, 1.2),
+            takeoff=rng.uniform(0.0, 0.15),
+            droop=rng.uniform(0.01, 0.03),
+            fall=rng.uniform(-0.1, 0.1),
+            curl=rng.uniform(0.0, 0.5),
+            sweep=sweep,
+        )
+        out.append(_arc(rng, head, look, st, width=rng.uniform(0.8, 1.2)))
+    return out
+
+
+def side_locks(
+    rng, head: Head, look: Look, length: float, *, drape: float = 0.0, **strand
+) -> list[CardDesign]:
+    """Locks in front of the ears, on both sides, ``length`` below their hair line,
+    turning ``drape`` towards the face as they fall."""
+    out = []
+    per_side = int(rng.integers(1, 4))
+    for side in (-1.0, 1.0):
+        for _ in range(per_side):
+            theta0, theta_exit = rng.uniform(0.3, 0.8), rng.uniform(1.45, 1.75)
+            lift = look.volume * rng.uniform(0.8, 1.5)
+            free = length * rng.uniform(0.85, 1.15)
+            st = Strand(
+                theta0=theta0,
+                phi0=side * rng.uniform(1.05, 1.55),
+                sweep=-side * drape,
+                length=on_scalp(head, lift, theta0, theta_exit) + free,
+                theta_exit=theta_exit,
+                lift=lift,
+                droop=rng.uniform(0.02, 0.05),
+                fall=rng.uniform(0.0, 0.15),
+                **{k: (v(rng) if callable(v) else v) for k, v in strand.items()},
+            )
+            out.append(_arc(rng, head, look, st))
+    return out
+
+
+def ahoge(rng, head: Head, look: Look) -> list[CardDesign]:
+    """One or two cards that rise from the crown and arch forward or back."""
+    out = []
+    for _ in range(int(rng.integers(1, 3))):
+        theta0 = rng.uniform(0.0, 0.25)
+        st = Strand(
+            theta0=theta0,
+            phi0=rng.choice([0.0, math.pi]) + rng.normal(0.0, 0.3),
+            length=rng.uniform(0.06, 0.14) * head.scale,
+            theta_exit=theta0,
+            lift=look.volume,
+            takeoff=math.pi / 2 + rng.uniform(0.2, 0.6),  # from the scalp's tangent: up
+            droop=rng.uniform(0.03, 0.06),
+            fall=rng.uniform(0.6, 1.4),
+        )
+        # its tip may come nearer the crown than its root: a diamond, reversible exactly
+        out.append(_arc(rng, head, look, st, width=0.6, taper=0.9, apex=1.0, k=4))
+    return out
+
+
+def tail(
+    rng,
+    head: Head,
+    look: Look,
+    phi: float,
+    theta: float,
+    n: int,
+    length: float,
+    *,
+    flare: float = 0.1,
+    wave: float = 0.0,
+) -> list[CardDesign]:
+    """``n`` cards gathered at a tie (azimuth ``phi``, polar ``theta`` on the scalp),
+    leaving it outwards and hanging."""
+    out = []
+    for _ in range(n):
+        jit_t, jit_p = rng.normal(0.0, 0.08), rng.normal(0.0, 0.08)
+        st = Strand(
+            theta0=theta + jit_t,
+            phi0=phi + jit_p,
+            length=length * rng.uniform(0.75, 1.1),
+            theta_exit=theta + jit_t,
+            lift=look.volume * 1.5,
+            takeoff=rng.uniform(0.2, 0.6),
+            droop=rng.uniform(0.03, 0.08),
+            fall=flare + rng.normal(0.0, 0.08),
+            curl=rng.uniform(-0.3, 0.4),
+            sweep=rng.normal(0.0, 0.15),
+            wave_amp=wave * rng.uniform(0.5, 1.5) * head.scale,
+            wave_freq=rng.uniform(1.0, 3.0),
+            wave_phase=rng.uniform(0.0, 2 * math.pi),
+        )
+        out.append(_arc(rng, head, look, st, width=rng.uniform(0.8, 1.3)))
+    return out
+
+
+def bun(rng, head: Head, look: Look, phi: float, theta: float) -> list[CardDesign]:
+    """Cards wrapped round a sphere that sits on the scalp at (``theta``, ``phi``)."""
+    rb = rng.uniform(0.035, 0.055) * head.scale
+    axis = np.array(
+        [math.sin(theta) * math.sin(phi), math.cos(theta), math.sin(theta) * math.cos(phi)]
+    )
+    centre = head.center + axis * (head.radius + 0.6 * rb)
+    u = np.cross(axis, UP if abs(axis[1]) < 0.9 else np.array([1.0, 0.0, 0.0]))
+    u /= np.linalg.norm(u)
+    w = np.cross(axis, u)
+    n = int(rng.integers(8, 15))
+    out = []
+    for i in range(n):
+        psi = 2 * math.pi * (i + rng.uniform(0.3, 0.7)) / n
+        t = np.linspace(rng.uniform(0.25, 0.5), rng.uniform(2.3, 2.9), STEPS + 1)
+        radial = math.cos(psi) * u + math.sin(psi) * w
+        rr = rb * rng.uniform(1.0, 1.15)
+        pts = centre + rr * (libm.cos(t)[:, None] * -axis + libm.sin(t)[:, None] * radial)
+        # round the bun, both ends on it: diamonds, whichever end the data path calls root
+        out.append(card(rng, pts, look, width=rng.uniform(0.9, 1.3), taper=0.5, k=4))
+    return out
+
+
+def design_style(rng, style: str, bang_variant: str, scale: float, look: Look) -> list[CardDesign]:
+    """The cards of one hairstyle of ``style`` (metres, a character of ``scale``)."""
+    sc = scale
+    head = Head(HEAD_CENTER * sc, HEAD_RADIUS * sc * rng.uniform(0.93, 1.08), sc)
+    back = 2 * math.pi - 1.2  # the shell's azimuths: from the left ear round the back
+    cards: list[CardDesign] = []
+    n_shell = int(rng.integers(28, 56))
+    if style in ("long_straight", "wavy_long", "hime"):
+        wavy = style == "wavy_long"
+        long_len = rng.uniform(0.3, 1.0 if wavy else 0.6) * sc
+        layered = rng.random() < 0.4
+        wave = rng.uniform(0.01, 0.1) * sc if wavy else 0.0
+        spread = rng.uniform(0.0, 0.6 if wavy else 0.2)
+
+        def length(phi, long_len=long_len, layered=layered):
+            tier = rng.choice([0.65, 1.0]) if layered else 1.0
+            return long_len * (0.55 + 0.45 * back_weight(phi)) * tier
+
+        cards += shell(
+            rng,
+            head,
+            look,
+            n_shell,
+            phi_from=1.2,
+            phi_to=back,
+            length=length,
+            exit_=lambda phi: 1.7 + 0.5 * back_weight(phi),
+            droop=lambda g: g.uniform(0.02, 0.05),
+            fall=lambda g: g.uniform(0.0, 0.05) + spread,
+            curl=lambda g: g.uniform(-0.2, 0.4),
+            wave_amp=wave,
+            wave_freq=lambda g: g.uniform(1.5, 3.5),
+            wave_phase=lambda g: g.uniform(0, 6.28),
+        )
+        lock = rng.uniform(0.06, 0.12) * sc if style == "hime" else long_len * rng.uniform(0.6, 1.0)
+        # long locks drape forward over the shoulders
+        drape = rng.uniform(0.0, 0.6) if style != "hime" else 0.0
+        cards += side_locks(rng, head, look, lock, wave_amp=wave, drape=drape)
+    elif style in ("bob", "side_buns"):
+        bob_len = rng.uniform(0.04, 0.14) * sc
+        cards += shell(
+            rng,
+            head,
+            look,
+            n_shell,
+            phi_from=1.0,
+            phi_to=2 * math.pi - 1.0,
+            length=lambda phi: bob_len * (0.7 + 0.3 * back_weight(phi)),
+            exit_=lambda phi: 1.6 + 0.4 * back_weight(phi),
+            droop=lambda g: g.uniform(0.02, 0.05),
+            fall=lambda g: g.uniform(-0.15, 0.1),
+            curl=lambda g: g.uniform(0.9, 2.0),
+            curl_from=lambda g: g.uniform(0.3, 0.6),
+            width=rng.uniform(1.0, 1.5),
+        )
+        cards += side_locks(
+            rng, head, look, bob_len * rng.uniform(0.9, 1.4), curl=lambda g: g.uniform(0.3, 1.2)
+        )
+        if style == "side_buns":
+            theta, phi = rng.uniform(0.55, 0.95), rng.uniform(1.0, 1.8)
+            cards += bun(rng, head, look, phi, theta) + bun(rng, head, look, -phi, theta)
+    elif style == "short_spiky":
+        cards += shell(
+            rng,
+            head,
+            look,
+            n_shell + 10,
+            phi_from=0.9,
+            phi_to=2 * math.pi - 0.9,
+            length=lambda phi: rng.uniform(0.03, 0.09) * sc,
+            exit_=lambda phi: rng.uniform(0.6, 1.5),
+            takeoff=lambda g: g.uniform(0.2, 0.8),
+            droop=lambda g: g.uniform(0.04, 0.15),
+            fall=lambda g: g.uniform(0.4, 1.2),
+            sweep=lambda g: g.normal(0.0, 0.3),
+        )
+    else:  # ponytail, twin_tails: a shell slicked to the ties, then the tails
+        cards += shell(
+            rng,
+            head,
+            look,
+            n_shell,
+            phi_from=1.1,
+            phi_to=2 * math.pi - 1.1,
+            length=lambda phi: rng.uniform(0.005, 0.02) * sc,
+            exit_=lambda phi: rng.uniform(1.5, 2.0),
+            curl=0.0,
+        )
+        cards += side_locks(rng, head, look, rng.uniform(0.03, 0.2) * sc)
+        tail_len = rng.uniform(0.25, 0.8) * sc
+        wave = rng.uniform(0.01, 0.05) if rng.random() < 0.5 else 0.0
+        if style == "ponytail":
+            theta = rng.uniform(1.1, 1.9)
+            cards += tail(
+                rng, head, look, math.pi, theta, int(rng.integers(10, 22)), tail_len, wave=wave
+            )
+        else:
+            theta, phi = rng.uniform(0.4, 1.1), rng.uniform(1.4, 2.3)
+            count = int(rng.integers(6, 17))
+            wild = rng.random() < 0.3  # wide, curling tails
+            flare = rng.uniform(0.5, 1.0) if wild else rng.uniform(0.0, 0.2)
+            if wild:
+                wave = rng.uniform(0.04, 0.1)
+            for side in (-1.0, 1.0):
+                cards += tail(
+                    rng,
+                    head,
+                    look,
+                    side * phi,
+                    theta,
+                    count,
+                    tail_len,
+                    flare=flare,
+                    wave=wave,
+                )
+    cards += bangs(rng, head, look, bang_variant)
+    if rng.random() < 0.35:
+        cards += ahoge(rng, head, look)
+    return cards
