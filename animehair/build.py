@@ -127,7 +127,8 @@ def reference_surface(input_dir: str | Path, params: Params):
 
 def render_preview(corpus: str | Path, names: list[str], out: str | Path, params: Params) -> Path:
     """Front / side / top renders of some corpus characters as the pipeline reads them
-    (extract -> merge -> split): each card its own colour, the head in grey for scale."""
+    (extract -> merge -> split), one column each: each card its own colour, the head in
+    grey for scale."""
     import json
 
     from pipeline.dataset.render import render_characters
@@ -141,11 +142,11 @@ def render_preview(corpus: str | Path, names: list[str], out: str | Path, params
         n = len(comps.component_watertight)
         rows.append(
             (
-                f"{name} ({truth['kind']}, {n} cards)",
+                f"{truth.get('style', truth['kind'])}, {n} cards",
                 comps.vertices,
                 comps.faces,
                 comps.face_component,
                 (np.asarray(truth["head_center"]), float(truth["head_radius"])),
             )
         )
-    return render_characters(rows, out)
+    return render_characters(rows, out, by_column=True, dpi=70)

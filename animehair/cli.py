@@ -30,9 +30,12 @@ def cmd_synth(args) -> int:
     params = _params(args)
     sp = dataclasses.replace(params.synthesize, n=args.n, seed=args.seed)
     truths = synthesize(args.out, sp)
-    if args.preview:
-        names = [t["file"] for t in truths if t["status"] == Status.ACCEPTED][:3]
-        render_preview(args.out, names, args.preview, params)
+    if args.preview:  # the first accepted character of each style
+        first = {}
+        for t in truths:
+            if t["status"] == Status.ACCEPTED and t["kind"] == "clean":
+                first.setdefault(t["style"], t["file"])
+        render_preview(args.out, [first[s] for s in sorted(first)], args.preview, params)
     kinds: dict[str, int] = {}
     for t in truths:
         kind = getattr(t["kind"], "value", t["kind"])
@@ -124,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--n", type=int, default=20)
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--preview", help="also render a PNG of three accepted characters")
+    p.add_argument("--preview", help="also render a PNG of one accepted character per style")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("extract", help="hair meshes of a folder of .vrm/.glb/.gltf characters")

@@ -24,22 +24,25 @@ same weights.
 generate the rest: how much of the error lies in how a hairstyle starts.
 ``--sample '{"root_temperature": 0.7}'`` overrides sampling rules; the default is greedy.
 
-Then the same model and sampling on the real VRoid hair files of ../shared/real-vroid
-(every valid card kept, each file a test hairstyle, the baselines drawn from the
-generated training split): whether what it learned from the generator carries over to
-real hair. Its sheet is ``learn_real_contact_sheet.png`` and its figures the JSON's
-``real`` (absent without ../shared).
+Then the same model and sampling on the real hair files of ``--real`` (default
+../shared/real-vroid, subfolders included; every valid card kept, each file with one a
+test hairstyle, the baselines drawn from the generated training split): whether what it
+learned from the generator carries over to real hair. Its sheet is
+``learn_real_contact_sheet.png`` and its figures the JSON's ``real``, with the number of
+hairstyles and each median's 95% bootstrap interval (absent without the folder).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import shutil
 import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import torch
 
 from animehair.build import build, reference_surface
@@ -113,29 +116,56 @@ def plot_curve(history: list[dict], unigram: float, out: Path) -> None:
     plt.close(fig)
 
 
-def score_real(ckpt: Path, data: Path, sample: SampleConfig) -> dict | None:
-    """The model on the real hair files (all test hairstyles, every valid card kept),
-    the baselines from the generated build ``data``'s train split; None without them."""
-    if not REAL_VROID.exists():
+def score_real(ckpt: Path, data: Path, sample: SampleConfig, real_dir: Path) -> dict | None:
+    """The model on the real hair files of ``real_dir`` (subfolders included; each file
+    with a valid card a test hairstyle, every valid card kept), the baselines from the
+    generated build ``data``'s train split; None without such files."""
+    if not real_dir.exists():
         return None
-    n = len(input_files(REAL_VROID))
+    n = len(input_files(real_dir))
     params = in_process(default_params()).replace(
         gates={"min_recall": 0.0}, shards={"test_size": n, "val_size": 0}
     )
-    real = CACHE / f"learn-real-{source_version('schemas', 'pipeline', 'stages')}"
+    tag = source_version("schemas", "pipeline", "stages")
+    key = hashlib.sha256(str(real_dir.resolve()).encode()).hexdigest()[:8]
+    real = CACHE / f"learn-real-{key}-{tag}"
     if not (real / "DONE").exists():
         shutil.rmtree(real, ignore_errors=True)
-        build(REAL_VROID, real, params)
+        build(real_dir, real, params)
         (real / "DONE").write_text("ok\n")
-    return evaluate(
+    ev = evaluate(
         ckpt,
         real,
         real / POINTCLOUDS_DIR,
         CACHE / "learn-real-eval",
         cfg=EvalConfig(n, "test", 0, sample, batch=n),
-        reference=reference_surface(REAL_VROID, params),
+        reference=reference_surface(real_dir, params),
         train_from=(data, data / POINTCLOUDS_DIR),
     )
+    rows = pq.read_table(CACHE / "learn-real-eval" / "per_hairstyle.parquet").to_pylist()
+    ev["intervals"] = {
+        m: bootstrap_median([r.get(f"{m}_chamfer") for r in rows])
+        for m in ("model", "random_train", "retrieval", "floor")
+    }
+    return ev
+
+
+def bootstrap_median(values, *, draws: int = 10_000, seed: int = 0) -> dict:
+    """The median of ``values`` with its 95% bootstrap interval (percentiles of the
+    medians of ``draws`` resamples); a hairstyle with no value (no card sampled) is
+    scored as the worst of the others."""
+    x = np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+    if not len(x) or np.isnan(x).all():
+        return {"n": len(x), "median": None, "ci95": None}
+    x = np.where(np.isnan(x), np.nanmax(x), x)
+    rng = np.random.default_rng(seed)
+    meds = np.median(x[rng.integers(len(x), size=(draws, len(x)))], axis=1)
+    lo, hi = np.percentile(meds, [2.5, 97.5])
+    return {
+        "n": len(x),
+        "median": round(float(np.median(x)), 5),
+        "ci95": [round(lo, 5), round(hi, 5)],
+    }
 
 
 def figures(ev: dict) -> dict:
@@ -169,6 +199,9 @@ def main() -> None:
         help="the folder the model is trained into (and scored from, with --reuse-model)",
     )
     ap.add_argument("--sample", default="{}", help="JSON of SampleConfig fields to override")
+    ap.add_argument(
+        "--real", default=str(REAL_VROID), help="folder of real hair files to score on too"
+    )
     ap.add_argument(
         "--prefix-cards",
         type=int,
@@ -214,7 +247,7 @@ def main() -> None:
         reference=reference_surface(root, params),
     )
     sampled = time.perf_counter() - t1
-    real = score_real(ckpt, data, sample)
+    real = score_real(ckpt, data, sample, Path(args.real))
     docs = REPO / "docs" if args.docs else CACHE / "learn"
     docs.mkdir(parents=True, exist_ok=True)
     shutil.copy(CACHE / "learn-eval" / "contact_sheet.png", docs / "learn_contact_sheet.png")
@@ -239,7 +272,7 @@ def main() -> None:
                 **figures(ev),
                 "minutes": round(metrics["seconds"] / 60, 2),
                 "tokens_per_s": round(metrics["tokens_per_s"], 1),
-                **({} if real is None else {"real": figures(real)}),
+                **({} if real is None else {"real": {**figures(real), **real["intervals"]}}),
             }
         )
     )

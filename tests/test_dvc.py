@@ -102,4 +102,13 @@ def test_real_input_dir_skips_synthesis(project, real_vroid):
         "hair_Sendagaya_Shino.vrm": ("rejected", "low_recall"),
         "hair_HairSample_Male.vrm": ("rejected", "low_recall"),
         "hair_AvatarSample_C.vrm": ("rejected", "low_recall"),
+        # hair alone, framed by its metres: accepted or rejected for its cards
+        "unity/bedreams_boy.glb": ("accepted", None),
+        "unity/dorislin_cici.glb": ("rejected", "low_recall"),
+        "unity/kalinkonta.glb": ("accepted", None),
+        "unity/nao_light.glb": ("accepted", None),
+        "unity/soulcat_gusha.glb": ("rejected", "low_recall"),
+        "unity/vita_vroid_0_11.glb": ("accepted", None),
+        "unity/vivetta.glb": ("accepted", None),
+        "unity/ygdelta_mymodel.glb": ("rejected", "low_recall"),
     }

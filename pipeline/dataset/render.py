@@ -82,22 +82,23 @@ def render_sheet(
     *,
     views: Sequence[str] = ("front", "side", "top"),
     dpi: int = 110,
+    by_column: bool = False,
 ) -> Path:
     """A grid of renders: one row per mesh ``(label, vertices, faces, face_group[, colors])``,
-    one column per view. Written atomically as PNG."""
+    one column per view (``by_column``: one column per mesh, one row per view). Written
+    atomically as PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    fig, axes = plt.subplots(
-        len(meshes), len(views), figsize=(3.0 * len(views), 3.0 * len(meshes)), squeeze=False
-    )
+    shape = (len(views), len(meshes)) if by_column else (len(meshes), len(views))
+    fig, axes = plt.subplots(*shape, figsize=(3.0 * shape[1], 3.0 * shape[0]), squeeze=False)
     for row, (label, v, f, g, *colors) in enumerate(meshes):
         for col, view in enumerate(views):
             draw_mesh(
-                axes[row, col],
+                axes[(col, row) if by_column else (row, col)],
                 v,
                 f,
                 g,
@@ -112,9 +113,12 @@ def render_sheet(
 HEAD_COLOR = (0.78, 0.74, 0.7)
 
 
-def render_characters(rows: Sequence[tuple], out: str | Path) -> Path:
+def render_characters(
+    rows: Sequence[tuple], out: str | Path, *, by_column: bool = False, dpi: int = 110
+) -> Path:
     """Hair meshes with a grey head for scale: rows of ``(label, vertices, faces,
-    face_group, (head_center (3,), head_radius))``; each group its own colour."""
+    face_group, (head_center (3,), head_radius))``; each group its own colour
+    (``by_column``: one column per mesh)."""
     import trimesh
 
     sheet = []
@@ -126,7 +130,7 @@ def render_characters(rows: Sequence[tuple], out: str | Path) -> Path:
         f = np.vstack([faces, head.faces + len(verts)])
         g = np.concatenate([group, np.full(len(head.faces), n)])
         sheet.append((label, v, f, g, colors))
-    return render_sheet(sheet, out)
+    return render_sheet(sheet, out, by_column=by_column, dpi=dpi)
 
 
 def render_grid(rows: Sequence[Sequence[tuple | None]], out: str | Path, *, dpi: int = 80) -> Path:
