@@ -67,7 +67,8 @@ class Character:
 
 def design_hairstyle(rng, scale: float, *, style: str, bangs: str) -> list[CardDesign]:
     """The cards of a hairstyle of ``style`` (:mod:`.styles`), some bundled at a shared tip."""
-    from stages.synthesize.styles import Look, design_style
+    from stages.synthesize.strands import Look
+    from stages.synthesize.styles import design_style
 
     look = Look(
         spacing=rng.uniform(0.008, 0.012) * scale,

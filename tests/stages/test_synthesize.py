@@ -11,7 +11,8 @@ import pytest
 from animehair.build import render_preview
 from pipeline.formats.gltf import load_document
 from stages.synthesize import Kind, corpus_plan, synthesize, synthesize_character
-from stages.synthesize.styles import MAX_POINTS, MIN_POINTS, STYLES
+from stages.synthesize.strands import MAX_POINTS, MIN_POINTS
+from stages.synthesize.styles import STYLES
 from stages.synthesize.vrm import BODY_NAME, HAIR_NODE, HAIRBACK_NAME
 from tests.conftest import small_params
 from tests.truth import card_errors, load_truths, read_shards
