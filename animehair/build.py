@@ -13,7 +13,6 @@ import functools
 import importlib
 import logging
 import pkgutil
-import shutil
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 import stages
 from pipeline.dataset.records import Rejected
 from pipeline.run.executor import shared_cluster
+from pipeline.run.io import remove_tree
 from pipeline.run.layout import POINTCLOUDS_DIR
 from pipeline.run.params import Params
 from pipeline.run.runner import SourceFile, StageSpec, apply_chain, run_files
@@ -83,7 +83,7 @@ def build(
         clouds = cloud_stream(out, out / POINTCLOUDS_DIR, params) if pointclouds else nullcontext()
         with clouds as on_group:
             metrics = build_shards(work / "parameterized", out, params, on_group=on_group)
-            shutil.rmtree(work)  # while the workers sample the last groups' clouds
+            remove_tree(work)  # while the workers sample the last groups' clouds
     return metrics
 
 

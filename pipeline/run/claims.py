@@ -69,7 +69,7 @@ class Claims:
         be a duplicate."""
         source = rejected.ident.source
         path = self._path(key, source)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        path.parent.mkdir(exist_ok=True)  # not the run's folders, gone once it ended
         record = {"source": source, "row": rejected_row(rejected), WENT_ON: self.out}
         _write(path, record)
         # only the others' claims are read back (the usual key has none)

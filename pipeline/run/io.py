@@ -88,6 +88,24 @@ def reset_dir(path: str | Path) -> Path:
     return path
 
 
+def remove_tree(path: str | Path, *, settle_s: float = 10.0) -> None:
+    """``shutil.rmtree`` that outlasts a late writer: a task the scheduler gave up on
+    (its worker was declared dead) may still be finishing its last write into a run's
+    folder. Retried for ``settle_s`` seconds, then the error is raised."""
+    import shutil
+    import time
+
+    path = Path(path)
+    deadline = time.monotonic() + settle_s
+    while path.exists():
+        try:
+            shutil.rmtree(path)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
 def report_table(rows: Sequence[dict]) -> pa.Table:
     """Report rows (dicts; a missing key is null) as ``REPORT_SCHEMA``."""
     rows = list(rows)

@@ -43,8 +43,13 @@ def sub_part_path(part: str | Path, index: int) -> Path:
 
 
 def stage_parts(stage_dir: str | Path) -> list[Path]:
-    """The part files of a stage artifact, in order (sub-parts in their part's place)."""
-    return sorted((Path(stage_dir) / PARTS_DIR).glob("part-*.parquet"))
+    """The part files of a stage artifact, in order (sub-parts in their part's place).
+
+    A part that was split up is read from its sub-parts only: should the task of a worker
+    given up for dead still write the whole part late, its rows are not read twice."""
+    files = sorted((Path(stage_dir) / PARTS_DIR).glob("part-*.parquet"))
+    split = {f.stem.rsplit("-", 1)[0] for f in files if f.stem.count("-") == 2}
+    return [f for f in files if f.stem not in split]
 
 
 def claims_dir(stage_dir: str | Path) -> Path:

@@ -116,7 +116,8 @@ def file_part(task: FileTask) -> list[dict]:
         for f in task.files
     ]
     kept, rows = _kept_and_rejected([o for o in outputs if o is not None])
-    write_table(task.specs[-1].write(kept), task.out)
+    if Path(task.out).parent.is_dir():  # else the run is over: a task given up for dead
+        write_table(task.specs[-1].write(kept), task.out)
     return rows
 
 
@@ -219,6 +220,8 @@ def run_files(
     out_dir = reset_dir(out_dir)
     files = input_files(root)
     claims = Claims(claims_dir(out_dir))
+    claims.root.mkdir()
+    part_path(out_dir, 0).parent.mkdir()
     tasks = [
         FileTask(
             str(root), part, str(part_path(out_dir, i)), params, tuple(specs), str(claims.root)

@@ -16,6 +16,7 @@ from pipeline.run.io import read_report
 from pipeline.run.layout import claims_dir, stage_parts
 from pipeline.run.runner import run_files
 from schemas import Reason
+from tests.conftest import small_params
 from tests.truth import load_truths
 
 
@@ -24,6 +25,8 @@ def _template(source: str) -> Rejected:
 
 
 def test_the_first_source_always_goes_on_and_a_late_claimant_is_resolved(tmp_path):
+    (tmp_path / "claims").mkdir()  # the run makes it before its tasks start
+
     def claim(key, source, out):
         return Claims(tmp_path / "claims", out=out).claim(key, _template(source))
 
@@ -116,3 +119,36 @@ def test_a_late_claimant_rejected_further_down_has_one_row(
     for r in rows:
         expected = Reason.LOW_RECALL if r["source"].startswith("a_") else Reason.DUPLICATE
         assert r["reason"] == expected, r
+
+
+def test_a_task_given_up_for_dead_cannot_change_a_run_late(tmp_path):
+    """A worker the scheduler declared dead may still finish its task: its whole part is
+    not read beside the sub-parts that replaced it, and once the run's folder is gone it
+    writes nothing back (no claim, no part)."""
+    parts = tmp_path / "stage" / "parts"
+    parts.mkdir(parents=True)
+    for name in (
+        "part-00000.parquet",
+        "part-00000-00000.parquet",
+        "part-00000-00001.parquet",
+        "part-00001.parquet",
+    ):
+        (parts / name).touch()
+    assert [p.name for p in stage_parts(tmp_path / "stage")] == [
+        "part-00000-00000.parquet",
+        "part-00000-00001.parquet",
+        "part-00001.parquet",
+    ]
+    gone = tmp_path / "gone"
+    with pytest.raises(FileNotFoundError):
+        Claims(claims_dir(gone), out="x").claim("k", _template("a.vrm"))
+    late = runner.FileTask(
+        str(tmp_path),
+        (),
+        str(gone / "parts" / "part-00000.parquet"),
+        small_params(),
+        chain(),
+        str(claims_dir(gone)),
+    )
+    assert runner.file_part(late) == []
+    assert not gone.exists()
