@@ -172,8 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-#: subcommands whose own parsers live in model/
-MODEL_COMMANDS = {"train": "model.train", "sample": "model.sample", "evaluate": "model.evaluate"}
+#: subcommands with parsers of their own
+MODEL_COMMANDS = {
+    "train": "model.train",
+    "sample": "animehair.sample",
+    "evaluate": "model.evaluate",
+}
 MODEL_HELP = {
     "train": "train the transformer on shards and point clouds",
     "sample": "generate a hairstyle from a point cloud with a trained checkpoint",

@@ -3,9 +3,15 @@
     bash benchmarks/gpu_run.sh            # on the GPU machine (see the script's header)
     bash benchmarks/gpu_run.sh --smoke    # the same path on a CPU at toy sizes (the tests)
 
-Writes under ``$OUT`` (or ``--out``): ``gpu_run.json`` (machine, timings, tokens/s,
-model FLOPs utilization, the evaluation's metrics), ``history.json``, ``metrics.json``
-and ``contact_sheet.png`` and ``roots.png`` of the evaluation.
+Writes under ``$OUT`` (or ``--out``) as it goes, so that a run cut short by its time
+limit still returns what it did: ``gpu_run.json`` (machine, timings, tokens/s, model
+FLOPs utilization, the evaluation's metrics) rewritten after every phase,
+``history.jsonl`` a line per training step, and the evaluation's folder ``eval/``
+(``rows.jsonl`` a line per scored test hairstyle, then ``metrics.json``,
+``contact_sheet.png`` and ``roots.png``). The checkpoint stays in the work folder (a
+checkpoint every few minutes: too large to bring back). The learning rate warms up and
+decays over the time budget (``model.train.lr_at``), and the evaluation is bounded by
+``--tests`` hairstyles of at most ``--max-tokens`` tokens each.
 
 MFU counts the FLOPs of one real training step with ``torch.utils.flop_counter`` (matrix
 products and attention, forward and backward), times the steps per second reached, over
@@ -96,6 +102,12 @@ def main() -> None:
     shutil.rmtree(work, ignore_errors=True)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     torch.backends.cuda.matmul.allow_tf32 = True
+
+    def save() -> None:
+        tmp = out / ".gpu_run.json.tmp"
+        tmp.write_text(json.dumps(report, indent=2))
+        tmp.replace(out / "gpu_run.json")
+
     report: dict = {
         "device": torch.cuda.get_device_name() if device.type == "cuda" else platform.processor(),
         "torch": torch.__version__,
@@ -110,13 +122,23 @@ def main() -> None:
     )
     synthesize(work / "corpus", params.synthesize, execution=params.execution)
     report["synthesize_s"] = time.perf_counter() - t0
+    save()
     t0 = time.perf_counter()
     build(work / "corpus", work / "built", params)
     report["build_s"] = time.perf_counter() - t0
+    save()
 
     cfg = load_config(args.preset)
     report["measured_peak_tflops"] = measured_peak(device)
     flops, step_tokens = step_flops(cfg, work / "built", device)
+    report.update({"flops_per_step": flops, "tokens_per_step": step_tokens})
+    save()
+    history = (out / "history.jsonl").open("w")
+
+    def log(row: dict) -> None:
+        history.write(json.dumps(row) + "\n")
+        history.flush()
+
     t0 = time.perf_counter()
     # SDPA picks flash attention for bf16 causal attention on CUDA by itself
     metrics = train(
@@ -126,7 +148,9 @@ def main() -> None:
         work / "model",
         minutes=args.minutes,
         progress=False,
+        log=log,
     )
+    history.close()
     report["train_s"] = time.perf_counter() - t0
     steps_per_s = metrics["steps"] / metrics["seconds"]
     chip = next((k for k in PEAK_TFLOPS if k in report["device"]), None)
@@ -139,12 +163,13 @@ def main() -> None:
             "mfu": flops * steps_per_s / (PEAK_TFLOPS[chip] * 1e12) if chip else None,
         }
     )
+    save()
     t0 = time.perf_counter()
     ev = evaluate(
         model_path(work / "model"),
         work / "built",
         work / "built" / POINTCLOUDS_DIR,
-        work / "eval",
+        out / "eval",
         cfg=EvalConfig(
             args.tests,
             "test",
@@ -157,11 +182,7 @@ def main() -> None:
     )
     report["evaluate_s"] = time.perf_counter() - t0
     report["evaluation"] = ev
-    for name in ("metrics.json", "contact_sheet.png", "roots.png"):
-        if (work / "eval" / name).exists():
-            shutil.copy(work / "eval" / name, out / name)
-    shutil.copy(work / "model" / "history.json", out / "history.json")
-    (out / "gpu_run.json").write_text(json.dumps(report, indent=2))
+    save()
     print(json.dumps({k: v for k, v in report.items() if k not in ("evaluation", "train")}))  # noqa: T201
 
 

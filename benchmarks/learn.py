@@ -1,35 +1,35 @@
 """Does the model learn the distribution? Train on a generated corpus, judge on test hairstyles.
 
-    python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 20] [--preset cpu_tiny] [--docs]
-    python -m benchmarks.learn --reuse-model [--sample JSON] [--prefix-cards K]   # the last model
+    python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 100] [--seeds 3] [--docs]
+    python -m benchmarks.learn --reuse-model [--seeds K] [--prefix-cards K]   # the last models
 
 Synthesizes ``--n`` characters (not timed, cached under .bench/), builds them on the
-stages' Dask cluster, trains the preset for ``--minutes`` of wall clock on this machine,
-then generates greedily for ``--tests`` test hairstyles and scores them against the
-original meshes (the evaluate stage's metrics), beside the baselines measured on the same
-hairstyles: a random training hairstyle, the training hairstyle nearest to the input
-cloud by Chamfer distance, and the representation's own round trip (``floor``). Chance
-is the unigram cross-entropy: per-attribute level frequencies of the training split,
-scored on the validation split like the model's ``val_ce``.
+stages' Dask cluster, and for each of ``--seeds`` training seeds trains the preset for
+``--minutes`` of wall clock on this machine. Then, per seed, a protocol that cannot
+flatter the model:
 
-Writes the contact sheet, the roots seen from above and the training curve under
-.bench/learn/ (into docs/ with ``--docs``, the pictures docs/benchmarks.md shows) and
-prints, as its last line, one JSON object with the figures docs/benchmarks.md quotes. ``val_ce_shuffled`` is the validation CE with every hairstyle given another one's
-cloud: the gap to ``val_ce`` is what the model takes from its condition.
+- the sampling settings (:data:`CANDIDATES`, greedy decoding and its variants) are
+  chosen on ``--val`` validation hairstyles by their median Chamfer distance to the
+  original meshes; the test split is scored once, with the chosen settings;
+- every one of the ``--tests`` test hairstyles counts: a failed sample (no card, or the
+  token limit hit) is scored worst (``model.metrics.WORST``) and counted;
+- each median comes with its 95% bootstrap interval, beside the baselines measured on the
+  same hairstyles: a random training hairstyle, the training hairstyle nearest to the
+  input cloud by Chamfer distance (retrieval), and the representation's own round trip
+  (floor); chance is the unigram cross-entropy of the training split's level frequencies;
+- ``val_ce_shuffled - val_ce``: the rise of the validation cross-entropy when every
+  hairstyle is given another one's cloud, what the model takes from its condition.
 
-``--reuse-model`` skips training and scores the model the last run left in .bench/, or the
-one in ``--model`` (with ``--sample``, under other sampling rules): the same figures for the
-same weights.
-``--prefix-cards K`` gives every test hairstyle's first K true cards and lets the model
-generate the rest: how much of the error lies in how a hairstyle starts.
-``--sample '{"root_temperature": 0.7}'`` overrides sampling rules; the default is greedy.
-
-Then the same model and sampling on the real hair files of ``--real`` (default
+Then the same model and settings on the real hair files of ``--real`` (default
 ../shared/real-vroid, subfolders included; every valid card kept, each file with one a
 test hairstyle, the baselines drawn from the generated training split): whether what it
-learned from the generator carries over to real hair. Its sheet is
-``learn_real_contact_sheet.png`` and its figures the JSON's ``real``, with the number of
-hairstyles and each median's 95% bootstrap interval (absent without the folder).
+learned from the generator carries over to real hair (the JSON's ``real``).
+
+Writes the first seed's contact sheets, roots and training curve under .bench/learn/
+(into docs/ with ``--docs``, the pictures docs/benchmarks.md shows) and prints, as its
+last line, one JSON object: each seed's figures and their spread over the seeds.
+``--prefix-cards K`` gives every test hairstyle's first K true cards and lets the model
+generate the rest: how much of the error lies in how a hairstyle starts.
 """
 
 from __future__ import annotations
@@ -42,7 +42,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 import torch
 
 from animehair.build import build, reference_surface
@@ -53,7 +52,7 @@ from model.data import ShardDataset, bucketed
 from model.evaluate import EvalConfig, evaluate
 from model.sample import SampleConfig
 from model.tokenizer import encode_points
-from model.train import evaluate_loss, train
+from model.train import evaluate_loss, read_history, train
 from pipeline.dataset.readers import iter_hairstyles
 from pipeline.run.io import input_files
 from pipeline.run.layout import POINTCLOUDS_DIR, metrics_path, model_path
@@ -116,7 +115,54 @@ def plot_curve(history: list[dict], unigram: float, out: Path) -> None:
     plt.close(fig)
 
 
-def score_real(ckpt: Path, data: Path, sample: SampleConfig, real_dir: Path) -> dict | None:
+#: the sampling settings chosen among on the validation split (greedy decoding, with
+#: and without the copy rule, and with drawn roots)
+CANDIDATES = {
+    "greedy": {},
+    "greedy, no copy rule": {"copy_points": 0},
+    "greedy, roots drawn at 0.7": {"root_temperature": 0.7},
+}
+
+
+def judge(ckpt: Path, data: Path, root: Path, params, args, scratch: Path) -> dict:
+    """Choose the sampling settings on the validation split, then score the test split
+    once with them; returns both evaluations and the choice."""
+    reference = reference_surface(root, params)
+    on_val = {}
+    for name, over in CANDIDATES.items():
+        sample = dataclasses.replace(SampleConfig(temperature=0.0), **over)
+        ev = evaluate(
+            ckpt,
+            data,
+            data / POINTCLOUDS_DIR,
+            scratch / "val",
+            cfg=EvalConfig(args.val, "val", 0, sample, batch=args.batch),
+            reference=reference,
+        )
+        on_val[name] = ev["model"]["chamfer"]["median"]
+    chosen = min(on_val, key=on_val.get)
+    sample = dataclasses.replace(SampleConfig(temperature=0.0), **CANDIDATES[chosen])
+    t0 = time.perf_counter()
+    test = evaluate(
+        ckpt,
+        data,
+        data / POINTCLOUDS_DIR,
+        scratch / "test",
+        cfg=EvalConfig(
+            args.tests, "test", 0, sample, batch=args.batch, prefix_cards=args.prefix_cards
+        ),
+        reference=reference,
+    )
+    return {
+        "val": on_val,
+        "chosen": chosen,
+        "sample": sample,
+        "test": test,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def score_real(ckpt: Path, data: Path, sample: SampleConfig, real_dir: Path, out: Path):
     """The model on the real hair files of ``real_dir`` (subfolders included; each file
     with a valid card a test hairstyle, every valid card kept), the baselines from the
     generated build ``data``'s train split; None without such files."""
@@ -133,56 +179,52 @@ def score_real(ckpt: Path, data: Path, sample: SampleConfig, real_dir: Path) -> 
         shutil.rmtree(real, ignore_errors=True)
         build(real_dir, real, params)
         (real / "DONE").write_text("ok\n")
-    ev = evaluate(
+    return evaluate(
         ckpt,
         real,
         real / POINTCLOUDS_DIR,
-        CACHE / "learn-real-eval",
+        out,
         cfg=EvalConfig(n, "test", 0, sample, batch=n),
         reference=reference_surface(real_dir, params),
         train_from=(data, data / POINTCLOUDS_DIR),
     )
-    rows = pq.read_table(CACHE / "learn-real-eval" / "per_hairstyle.parquet").to_pylist()
-    ev["intervals"] = {
-        m: bootstrap_median([r.get(f"{m}_chamfer") for r in rows])
-        for m in ("model", "random_train", "retrieval", "floor")
-    }
-    return ev
-
-
-def bootstrap_median(values, *, draws: int = 10_000, seed: int = 0) -> dict:
-    """The median of ``values`` with its 95% bootstrap interval (percentiles of the
-    medians of ``draws`` resamples); a hairstyle with no value (no card sampled) is
-    scored as the worst of the others."""
-    x = np.array([np.nan if v is None else v for v in values], dtype=np.float64)
-    if not len(x) or np.isnan(x).all():
-        return {"n": len(x), "median": None, "ci95": None}
-    x = np.where(np.isnan(x), np.nanmax(x), x)
-    rng = np.random.default_rng(seed)
-    meds = np.median(x[rng.integers(len(x), size=(draws, len(x)))], axis=1)
-    lo, hi = np.percentile(meds, [2.5, 97.5])
-    return {
-        "n": len(x),
-        "median": round(float(np.median(x)), 5),
-        "ci95": [round(lo, 5), round(hi, 5)],
-    }
 
 
 def figures(ev: dict) -> dict:
-    """The JSON's figures of one evaluation: median Chamfers, EOS rate, cards ratio."""
-    med = {m: ev[m]["chamfer"]["median"] for m in ("model", "random_train", "retrieval", "floor")}
+    """The JSON's figures of one evaluation: median Chamfers with their intervals, the
+    hairstyles and failures, EOS rate, cards ratio."""
+
+    def med(m):
+        c = ev[m]["chamfer"]
+        return {"median": round(c["median"], 5), "ci95": [round(x, 5) for x in c["median_ci95"]]}
+
     return {
-        "chamfer": {k: round(v, 5) for k, v in med.items()},
+        "hairstyles": ev["hairstyles"],
+        "failures": ev["failures"],
+        "chamfer": {m: med(m) for m in ("model", "random_train", "retrieval", "floor")},
         "eos_rate": ev["eos_rate"],
         "cards_ratio": round(ev["cards_ratio"], 3),
     }
+
+
+def spread(per_seed: list[dict], path: tuple[str, ...]) -> dict:
+    """Mean, min and max over the seeds of the figure at ``path``."""
+    v = []
+    for r in per_seed:
+        for k in path:
+            r = r[k]
+        v.append(r)
+    return {"mean": round(float(np.mean(v)), 5), "min": min(v), "max": max(v)}
 
 
 def main() -> None:
     ap = parser(__doc__)
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--n", type=int, default=1000)
-    ap.add_argument("--tests", type=int, default=20)
+    ap.add_argument("--tests", type=int, default=100)
+    ap.add_argument("--val", type=int, default=40, help="validation hairstyles for the choice")
+    ap.add_argument("--seeds", type=int, default=3, help="training seeds")
+    ap.add_argument("--batch", type=int, default=20, help="hairstyles generated together")
     # cpu_tiny, not cpu_small: in 30 minutes of these 2 cores it makes more steps and
     # scored better on every figure (docs/experiments.md)
     ap.add_argument("--preset", default="cpu_tiny")
@@ -191,14 +233,14 @@ def main() -> None:
     )
     ap.add_argument("--override", default="{}", help="JSON of config keys to override")
     ap.add_argument(
-        "--reuse-model", action="store_true", help="score the last run's model, no training"
+        "--reuse-model", action="store_true", help="score the last run's models, no training"
     )
     ap.add_argument(
         "--model",
         default=str(CACHE / "learn-model"),
-        help="the folder the model is trained into (and scored from, with --reuse-model)",
+        help="the folder the models are trained into, one per seed (and scored from, with "
+        "--reuse-model)",
     )
-    ap.add_argument("--sample", default="{}", help="JSON of SampleConfig fields to override")
     ap.add_argument(
         "--real", default=str(REAL_VROID), help="folder of real hair files to score on too"
     )
@@ -211,71 +253,72 @@ def main() -> None:
     args = ap.parse_args()
     torch.manual_seed(0)
     root = corpus(args.n, seed=21)
-    params = default_params().replace(shards={"test_size": args.tests, "val_size": 20})
-    data = CACHE / f"learn-n{args.n}-{source_version('schemas', 'pipeline', 'stages')}"
+    params = default_params().replace(shards={"test_size": args.tests, "val_size": args.val})
+    data = CACHE / (
+        f"learn-n{args.n}-t{args.tests}-v{args.val}-"
+        f"{source_version('schemas', 'pipeline', 'stages')}"
+    )
     t0 = time.perf_counter()
     if not (data / "DONE").exists():
         shutil.rmtree(data, ignore_errors=True)
         build(root, data, params)
         (data / "DONE").write_text("ok\n")
     built = time.perf_counter() - t0
-    cfg = load_config(args.preset, json.loads(args.override))
-    out = Path(args.model)
-    if args.reuse_model:
-        if not (metrics_path(out).exists() and model_path(out).exists()):
-            raise SystemExit(f"--reuse-model: no trained model in {out}; run without it first")
-        metrics = json.loads(metrics_path(out).read_text())
-    else:
-        shutil.rmtree(out, ignore_errors=True)
-        metrics = train(
-            cfg, data, data / POINTCLOUDS_DIR, out, minutes=args.minutes, progress=False
-        )
-    history = json.loads((out / "history.json").read_text())
-    ckpt = model_path(out)
-    unigram = unigram_ce(data, cfg.model.tokenizer)
-    vce, vce_shuffled = val_ce(ckpt, data), val_ce(ckpt, data, shuffled=True)
-    t1 = time.perf_counter()
-    sample = dataclasses.replace(SampleConfig(temperature=0.0), **json.loads(args.sample))
-    ev = evaluate(
-        ckpt,
-        data,
-        data / POINTCLOUDS_DIR,
-        CACHE / "learn-eval",
-        cfg=EvalConfig(
-            args.tests, "test", 0, sample, batch=args.tests, prefix_cards=args.prefix_cards
-        ),
-        reference=reference_surface(root, params),
-    )
-    sampled = time.perf_counter() - t1
-    real = score_real(ckpt, data, sample, Path(args.real))
     docs = REPO / "docs" if args.docs else CACHE / "learn"
     docs.mkdir(parents=True, exist_ok=True)
-    shutil.copy(CACHE / "learn-eval" / "contact_sheet.png", docs / "learn_contact_sheet.png")
-    shutil.copy(CACHE / "learn-eval" / "roots.png", docs / "learn_roots.png")
-    if real is not None:
-        shutil.copy(
-            CACHE / "learn-real-eval" / "contact_sheet.png", docs / "learn_real_contact_sheet.png"
+    per_seed = []
+    for seed in range(args.seeds):
+        cfg = load_config(args.preset, {**json.loads(args.override), "seed": seed})
+        out = Path(args.model) / f"seed{seed}"
+        if args.reuse_model:
+            if not (metrics_path(out).exists() and model_path(out).exists()):
+                raise SystemExit(f"--reuse-model: no trained model in {out}; train it first")
+            metrics = json.loads(metrics_path(out).read_text())
+        else:
+            shutil.rmtree(out, ignore_errors=True)
+            metrics = train(
+                cfg, data, data / POINTCLOUDS_DIR, out, minutes=args.minutes, progress=False
+            )
+        ckpt = model_path(out)
+        unigram = unigram_ce(data, cfg.model.tokenizer)
+        vce, vce_shuffled = val_ce(ckpt, data), val_ce(ckpt, data, shuffled=True)
+        scratch = CACHE / f"learn-eval-seed{seed}"
+        judged = judge(ckpt, data, root, params, args, scratch)
+        real = score_real(ckpt, data, judged["sample"], Path(args.real), scratch / "real")
+        print(
+            f"seed {seed}: train {metrics['seconds'] / 60:.1f} min ({metrics['steps']} steps), "
+            f"test scoring {judged['seconds']:.0f} s; on val {judged['val']} -> "
+            f"{judged['chosen']!r}; failures {judged['test']['failures']}"
         )
-    plot_curve(history, unigram, docs / "learn_curve.png")
-    print(
-        f"build {built:.0f} s, train {metrics['seconds'] / 60:.1f} min "
-        f"({metrics['steps']} steps), sampling + scoring {sampled:.0f} s; "
-        f"failures {ev['failures']}; "
-        f"copies cut per hairstyle {ev['copies']}"
-    )
-    print(
-        json.dumps(
+        per_seed.append(
             {
-                "val_ce": round(vce, 3),
-                "val_ce_shuffled": round(vce_shuffled, 3),
-                "unigram_ce": round(unigram, 3),
-                **figures(ev),
-                "minutes": round(metrics["seconds"] / 60, 2),
+                "seed": seed,
+                "steps": metrics["steps"],
                 "tokens_per_s": round(metrics["tokens_per_s"], 1),
-                **({} if real is None else {"real": {**figures(real), **real["intervals"]}}),
+                "val_ce": round(vce, 3),
+                "val_ce_shuffled_minus_val_ce": round(vce_shuffled - vce, 3),
+                "unigram_ce": round(unigram, 3),
+                "chosen": judged["chosen"],
+                "test": figures(judged["test"]),
+                **({} if real is None else {"real": figures(real)}),
             }
         )
-    )
+        if seed == 0:
+            shutil.copy(scratch / "test" / "contact_sheet.png", docs / "learn_contact_sheet.png")
+            shutil.copy(scratch / "test" / "roots.png", docs / "learn_roots.png")
+            if real is not None:
+                shutil.copy(
+                    scratch / "real" / "contact_sheet.png", docs / "learn_real_contact_sheet.png"
+                )
+            plot_curve(read_history(out), unigram, docs / "learn_curve.png")
+    summary = {
+        f"{split}_{m}": spread(per_seed, (split, "chamfer", m, "median"))
+        for split in ("test", "real")
+        if all(split in r for r in per_seed)
+        for m in ("model", "random_train", "retrieval")
+    }
+    print(f"build {built:.0f} s")
+    print(json.dumps({"seeds": per_seed, "over_seeds": summary}))
 
 
 if __name__ == "__main__":

@@ -106,7 +106,8 @@ class TrainConfig:
     seed: int = 0
     #: hairstyles held in memory for length bucketing
     bucket_size: int = 64
-    num_workers: int = 0
+    #: a checkpoint at least this often (minutes), so that a run cut short keeps its work
+    checkpoint_minutes: float = 5.0
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import torch
-from torch.utils.data import IterableDataset, get_worker_info
+from torch.utils.data import IterableDataset
 
 import schemas
 from model.config import ModelConfig
@@ -46,7 +46,11 @@ def subsample_seed(hairstyle_id: str, seed: int, epoch: int) -> int:
 
 
 class ShardDataset(IterableDataset):
-    """Samples of one split; row groups spread over DDP ranks and DataLoader workers."""
+    """Samples of one split, row group by row group (shuffled per epoch when ``shuffle``).
+
+    Every reader walks the whole split: DDP ranks take their micro-batches from the one
+    stream (:func:`model.train.rank_batches`), so a run learns the same whatever the
+    number of processes."""
 
     def __init__(
         self,
@@ -57,45 +61,24 @@ class ShardDataset(IterableDataset):
         tokenizer: TokenizerConfig,
         n_points: int,
         seed: int = 0,
-        rank: int = 0,
-        world: int = 1,
         shuffle: bool = True,
     ):
-        # Only this split's files: ranks must share out the row groups they will read.
         self.units = [
             u
             for u in shard_units(shard_dir, cloud_dir)
             if split is None or shard_split(u[0]) in (None, split)
         ]
         self.split, self.tok, self.n_points = split, tokenizer, n_points
-        self.seed, self.rank, self.world, self.shuffle = seed, rank, world, shuffle
+        self.seed, self.shuffle = seed, shuffle
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
-    def _slots(self) -> tuple[int, int]:
-        """(this reader's slot, readers in all): DDP ranks times DataLoader workers."""
-        info = get_worker_info()
-        n_workers, wid = (info.num_workers, info.id) if info else (1, 0)
-        return self.rank * n_workers + wid, self.world * n_workers
-
-    def _my_units(self) -> tuple[list, bool]:
-        """Row groups this reader reads, and whether it must still take every n-th row:
-        whole row groups per reader when there are enough of them to go round, else every
-        reader reads all and keeps its share of the rows."""
+    def __iter__(self) -> Iterator[Sample]:
         units = list(self.units)
         if self.shuffle:
             np.random.default_rng([self.seed, self.epoch]).shuffle(units)
-        slot, n = self._slots()
-        if len(units) >= n:
-            return units[slot::n], False
-        return units, True
-
-    def __iter__(self) -> Iterator[Sample]:
-        units, by_row = self._my_units()
-        slot, n = self._slots()
-        seen = 0
         for shard, group, clouds_file in units:
             pf = schemas.open_parquet(shard, schemas.HAIRSTYLE_SCHEMA)
             table = schemas.read_row_group(pf, group, schemas.HAIRSTYLE_SCHEMA, where=str(shard))
@@ -116,9 +99,6 @@ class ShardDataset(IterableDataset):
                         f"({cid} != {h.ident.hairstyle_id})"
                     )
                 if self.split is not None and h.split != self.split:
-                    continue
-                seen += 1
-                if by_row and (seen - 1) % n != slot:
                     continue
                 yield self.sample(h, p.reshape(-1, 3), nrm_.reshape(-1, 3))
 
@@ -161,10 +141,11 @@ def collate(samples: list[Sample]) -> Batch:
     return Batch(cloud, kind, levels)
 
 
-def bucketed(
+def bucket_groups(
     samples: Iterator[Sample], *, batch_size: int, bucket_size: int, seed: int
-) -> Iterator[Batch]:
-    """Hold ``bucket_size`` samples, sort them by length, cut batches, shuffle the batches."""
+) -> Iterator[list[Sample]]:
+    """Hold ``bucket_size`` samples, sort them by length, cut batches, shuffle the batches;
+    the batches' samples, uncollated (a DDP rank collates only its own)."""
     rng = np.random.default_rng(seed)
     bucket: list[Sample] = []
 
@@ -172,7 +153,7 @@ def bucketed(
         bucket.sort(key=lambda s: len(s.seq))
         batches = [bucket[i : i + batch_size] for i in range(0, len(bucket), batch_size)]
         for j in rng.permutation(len(batches)):
-            yield collate(batches[j])
+            yield batches[j]
         bucket.clear()
 
     for s in samples:
@@ -181,3 +162,11 @@ def bucketed(
             yield from flush()
     if bucket:
         yield from flush()
+
+
+def bucketed(
+    samples: Iterator[Sample], *, batch_size: int, bucket_size: int, seed: int
+) -> Iterator[Batch]:
+    """:func:`bucket_groups`, collated."""
+    groups = bucket_groups(samples, batch_size=batch_size, bucket_size=bucket_size, seed=seed)
+    return map(collate, groups)

@@ -14,8 +14,12 @@ For every test hairstyle (the first ``max_hairstyles`` of the split, in shard or
   own loss);
 - the metrics of :mod:`model.metrics` of each against the reference, the card-level
   variants for the model, cards predicted vs true and how each sequence ended.
-Writes ``metrics.json`` (means and medians per method, the EOS rate, the median ratio of
-predicted to true cards, failure counts, timing), ``per_hairstyle.parquet`` and
+Every test hairstyle counts: a failed sample (no card, or the token limit hit) is scored
+as :data:`model.metrics.WORST` and counted in ``failures``.
+Writes ``rows.jsonl`` (each hairstyle's row as it is scored), ``metrics.json`` (means,
+medians and the medians' 95% bootstrap intervals per method, the EOS rate, the median
+ratio of predicted to true cards, failure counts, the sampling settings, timing),
+``per_hairstyle.parquet`` and
 ``contact_sheet.png`` (truth, model, retrieval, random, each card its own colour) and
 ``roots.png`` (where the truth's and the model's cards start, seen from above, in
 sequence order).
@@ -39,7 +43,7 @@ import torch
 from model import checkpoint
 from model.baselines import train_pool
 from model.data import hairstyle_sequence
-from model.metrics import all_metrics, card_metrics
+from model.metrics import WORST, all_metrics, card_metrics, median_interval
 from model.sample import SampleConfig, card_prefix, generate, mesh_points, to_hairstyle
 from model.tokenizer import decode_points, encode_points
 from pipeline.dataset import records as rec
@@ -105,10 +109,8 @@ def quantized(h: rec.Hairstyle, tok) -> rec.Hairstyle:
     return replace(h, points=v[:, :3], width=v[:, 3], thickness=v[:, 4])
 
 
-def _generate_all(model, tests, clouds, n_points: int, cfg: EvalConfig):
-    """Generated hairstyles of every test, ``cfg.batch`` at a time; seconds spent."""
-    t0 = time.perf_counter()
-    out = []
+def _generate_chunks(model, tests, clouds, n_points: int, cfg: EvalConfig):
+    """(indices, generated hairstyles) of ``cfg.batch`` tests at a time."""
     for i in range(0, len(tests), cfg.batch):
         chunk = range(i, min(i + cfg.batch, len(tests)))
         cond = []
@@ -125,8 +127,20 @@ def _generate_all(model, tests, clouds, n_points: int, cfg: EvalConfig):
             prefix = [
                 card_prefix(hairstyle_sequence(tests[j], tok), cfg.prefix_cards) for j in chunk
             ]
-        out += generate(model, cond, sample, input_points=inputs, prefix=prefix)
-    return out, time.perf_counter() - t0
+        yield chunk, generate(model, cond, sample, input_points=inputs, prefix=prefix)
+
+
+def failure_of(g) -> str | None:
+    """Why a generated hairstyle failed (scored :data:`model.metrics.WORST`), or None."""
+    if not len(g.card_length):
+        return "no_cards"
+    if g.ended != "eos":
+        return "max_tokens"
+    return None
+
+
+#: each scored row, appended as it is scored (an evaluation cut short keeps its rows)
+ROWS_FILE = "rows.jsonl"
 
 
 def evaluate(
@@ -154,7 +168,6 @@ def evaluate(
     tests = list(itertools.islice(iter_hairstyles(shard_dir, split=cfg.split), cfg.max_hairstyles))
     by_id = find_clouds(cloud_dir, [h.ident.hairstyle_id for h in tests])
     clouds = [by_id[h.ident.hairstyle_id] for h in tests]
-    generated, seconds = _generate_all(model, tests, clouds, tcfg.model.condition.n_points, cfg)
     pool = train_pool(pool_clouds, seed=cfg.seed)
     seeds = [seed_of(h.ident.hairstyle_id, cfg.seed) for h in tests]
     draws_of = [pool.randoms(seed, cfg.random_draws) for seed in seeds]
@@ -165,67 +178,41 @@ def evaluate(
     # every baseline cloud of every test hairstyle in one pass over the cloud files
     wanted = {i for draws in draws_of for i in draws} | {p["retrieval"] for p in picks_of}
     baseline = {k: v[:, :3].copy() for k, v in find_clouds(pool_clouds, wanted).items()}
-    rows, sheet, roots, failures = [], [], [], {"no_cards": 0, "max_tokens": 0, "no_source": 0}
-    for h, cloud, g, seed, draws, picks in zip(
-        tests, clouds, generated, seeds, draws_of, picks_of, strict=True
+    rows, sheet, roots = [], [], []
+    seconds = 0.0
+    rows_file = (out / ROWS_FILE).open("w")
+    t0 = time.perf_counter()
+    for chunk, generated in _generate_chunks(
+        model, tests, clouds, tcfg.model.condition.n_points, cfg
     ):
-        orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
-        if orig is None:
-            failures["no_source"] += 1
-            gt, n_tris = cloud[:, :3], None
-        else:
-            gt, n_tris = orig
-        row = {
-            "hairstyle_id": h.ident.hairstyle_id,
-            "source": h.ident.source,
-            "cards_true": len(h.card_length),
-            "cards_pred": len(g.card_length),
-            "points_true": len(h.points),
-            "points_pred": len(g.points),
-            "tokens": g.n_tokens,
-            "ended": g.ended,
-            # cards the copy rule cut and left out (SampleConfig.copy_points)
-            "copies": g.events["copy"],
-            **{f"{k}_id": v for k, v in picks.items()},
-            "tokens_per_triangle": (len(h.points) + len(h.card_length) + 1) / n_tris
-            if n_tris
-            else None,
-        }
-        scored = {
-            "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
-            "retrieval": baseline[picks["retrieval"]],
-        }
-        failures["max_tokens"] += g.ended != "eos"
-        pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
-        if len(g.card_length):
-            scored["model"] = mesh_points(pred, N_EVAL_POINTS, seed + 1)
-            row.update(
-                {
-                    f"model_{k}": v
-                    for k, v in card_metrics(
-                        _card_clouds(pred, seed), _card_clouds(h, seed), seed=seed
-                    ).items()
-                }
-            )
-        else:
-            failures["no_cards"] += 1
-        for method, pts in scored.items():
-            row.update({f"{method}_{k}": v for k, v in all_metrics(pts, gt, seed=seed).items()})
-        chance = [all_metrics(baseline[d], gt, seed=seed) for d in draws]
-        row.update({f"random_train_{k}": float(np.mean([m[k] for m in chance])) for k in METRICS})
-        rows.append(row)
-        if len(sheet) < SHEET_ROWS:
-            picked = {k: find_hairstyle(pool_shards, v) for k, v in picks.items()}
-            sheet.append(_sheet_row(h, pred, picked))
-            drawn = [("truth", h.points, h.card_length), ("model", pred.points, pred.card_length)]
-            roots.append((_source_name(h), cloud[:, :3], drawn))
+        seconds += time.perf_counter() - t0
+        for j, g in zip(chunk, generated, strict=True):
+            h, cloud, seed, picks = tests[j], clouds[j], seeds[j], picks_of[j]
+            orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
+            gt, n_tris = (cloud[:, :3], None) if orig is None else orig
+            pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
+            row = _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws_of[j])
+            row["reference"] = "cloud" if orig is None else "source"
+            rows.append(row)
+            rows_file.write(json.dumps(row, default=lambda x: x.item()) + "\n")
+            rows_file.flush()
+            if len(sheet) < SHEET_ROWS:
+                picked = {k: find_hairstyle(pool_shards, v) for k, v in picks.items()}
+                sheet.append(_sheet_row(h, pred, picked))
+                drawn = [
+                    ("truth", h.points, h.card_length),
+                    ("model", pred.points, pred.card_length),
+                ]
+                roots.append((_source_name(h), cloud[:, :3], drawn))
+        t0 = time.perf_counter()
+    rows_file.close()
     table = (
         pa.Table.from_pylist(rows)
         if rows
         else pa.table({"hairstyle_id": pa.array([], pa.string())})
     )
     write_table(table, out / "per_hairstyle.parquet")
-    metrics = summarize(rows, failures, seconds)
+    metrics = summarize(rows, seconds, cfg.sample)
     write_json(metrics, out / "metrics.json")
     if sheet:
         from pipeline.dataset.render import render_grid, render_roots
@@ -233,6 +220,45 @@ def evaluate(
         render_grid(sheet, out / "contact_sheet.png")
         render_roots(roots, out / "roots.png")
     return metrics
+
+
+def _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws) -> dict:
+    """One test hairstyle's row: the model (a failed sample scored worst) and the
+    baselines against the reference points ``gt``."""
+    failed = failure_of(g)
+    row = {
+        "hairstyle_id": h.ident.hairstyle_id,
+        "source": h.ident.source,
+        "cards_true": len(h.card_length),
+        "cards_pred": len(g.card_length),
+        "points_true": len(h.points),
+        "points_pred": len(g.points),
+        "tokens": g.n_tokens,
+        "ended": g.ended,
+        "failed": failed,
+        # cards the copy rule cut and left out (SampleConfig.copy_points)
+        "copies": g.events["copy"],
+        **{f"{k}_id": v for k, v in picks.items()},
+        "tokens_per_triangle": (len(h.points) + len(h.card_length) + 1) / n_tris
+        if n_tris
+        else None,
+    }
+    scored = {
+        "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
+        "retrieval": baseline[picks["retrieval"]],
+    }
+    if failed is None:
+        scored["model"] = mesh_points(pred, N_EVAL_POINTS, seed + 1)
+        cards = card_metrics(_card_clouds(pred, seed), _card_clouds(h, seed), seed=seed)
+        row.update({f"model_{k}": v for k, v in cards.items()})
+    else:
+        row.update({f"model_{k}": v for k, v in WORST.items()})
+        row.update({f"model_card_{k}": v for k, v in WORST.items()})
+    for method, pts in scored.items():
+        row.update({f"{method}_{k}": v for k, v in all_metrics(pts, gt, seed=seed).items()})
+    chance = [all_metrics(baseline[d], gt, seed=seed) for d in draws]
+    row.update({f"random_train_{k}": float(np.mean([m[k] for m in chance])) for k in METRICS})
+    return row
 
 
 def _source_name(h: rec.Hairstyle) -> str:
@@ -263,14 +289,35 @@ def _sheet_row(truth: rec.Hairstyle, pred: rec.Hairstyle, picks: dict) -> list:
 def _stat(values) -> dict | None:
     v = np.array([x for x in values if x is not None], dtype=np.float64)
     v = v[np.isfinite(v)]
-    return {"mean": float(v.mean()), "median": float(np.median(v))} if len(v) else None
+    if not len(v):
+        return None
+    return {
+        "mean": float(v.mean()),
+        "median": float(np.median(v)),
+        "median_ci95": list(median_interval(v)),
+    }
 
 
-def summarize(rows: list[dict], failures: dict, seconds: float) -> dict:
+def summarize(rows: list[dict], seconds: float, sample: SampleConfig) -> dict:
+    """Means, medians and the medians' 95% bootstrap intervals over every test hairstyle
+    (a failed sample counts, scored worst), failure counts, and the sampling settings."""
     n = len(rows)
+    failures = {k: sum(r["failed"] == k for r in rows) for k in ("no_cards", "max_tokens")}
     out: dict = {
         "hairstyles": n,
         "failures": failures,
+        # where the reference points came from: the source mesh, or the stored cloud
+        # (no source files given, as in the DVC stage)
+        "reference": {k: sum(r["reference"] == k for r in rows) for k in ("source", "cloud")},
+        "sampling": {
+            "temperature": sample.temperature,
+            "top_k": sample.top_k,
+            "seed": sample.seed,
+            # the one draw of greedy decoding: the root after a cut copy, at this
+            # temperature with the seeded generator (model/rules.py)
+            "copy_temperature": sample.copy_temperature if sample.copy_points else None,
+            "copy_draws": sum(r["copies"] for r in rows),
+        },
         "seconds_per_hairstyle": seconds / max(n, 1),
         "eos_rate": float(np.mean([r["ended"] == "eos" for r in rows])) if n else None,
         "cards_ratio": float(np.median([r["cards_pred"] / r["cards_true"] for r in rows]))

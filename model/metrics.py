@@ -118,3 +118,27 @@ def card_metrics(
     pairs += [(i, j) for j, i in enumerate(_match(true_cards, pred_cards, tt, tp))]
     rows = [all_metrics(pred_cards[i], true_cards[j], seed=seed) for i, j in pairs]
     return {f"card_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]}
+
+
+#: the score of a failed sample (no card, or the token limit hit): the worst that any
+#: prediction inside the character's box [-0.5, 0.5]^3 can score (its diagonal, sqrt 3,
+#: for each directed distance; no voxel shared)
+WORST = {
+    "chamfer": 2 * np.sqrt(3.0),
+    "emd": np.sqrt(3.0),
+    "hausdorff": np.sqrt(3.0),
+    "voxel_iou": 0.0,
+    "voxel_iou_32": 0.0,
+}
+
+#: bootstrap resamples of an interval
+BOOTSTRAP = 2000
+
+
+def median_interval(values, *, seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+    """The percentile bootstrap interval of the median of ``values`` (seeded)."""
+    v = np.asarray(values, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    meds = np.median(v[rng.integers(0, len(v), size=(BOOTSTRAP, len(v)))], axis=1)
+    lo, hi = np.quantile(meds, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)

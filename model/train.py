@@ -1,4 +1,4 @@
-"""Training from curated shards: AdamW, accumulation, bf16 autocast, clipping, DDP, DVCLive.
+"""Training from curated shards: AdamW, accumulation, bf16 autocast, clipping, DDP.
 
 animehair train --config cpu_tiny --shards data/shards --pointclouds data/pointclouds \
     --out models/tiny
@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import torch
@@ -21,11 +22,10 @@ from tqdm.auto import tqdm
 
 from model import checkpoint
 from model.config import TrainConfig, load_config
-from model.data import ShardDataset, bucketed
+from model.data import ShardDataset, bucket_groups, bucketed, collate
 from model.network import Batch, HairTransformer, LossWeights, parameter_count
 from model.tokenizer import POINT
 from pipeline.run.layout import default_clouds, metrics_path, model_path
-from pipeline.run.params import load_params
 
 log = logging.getLogger(__name__)
 
@@ -91,30 +91,49 @@ def loss_weights(cfg: TrainConfig) -> LossWeights:
 
 
 def lr_at(step: int, cfg: TrainConfig, progress: float | None = None) -> float:
-    """Linear warm-up, then cosine decay to ``min_lr_ratio`` of the peak; ``progress``
-    (0 to 1, e.g. the share of a time budget spent) overrides the step count's."""
-    if step < cfg.warmup_steps:
-        return cfg.lr * (step + 1) / cfg.warmup_steps
+    """Linear warm-up, then cosine decay to ``min_lr_ratio`` of the peak.
+
+    ``progress`` (0 to 1: the share of a time budget spent) replaces the step count: the
+    warm-up then takes the same share of the budget as ``warmup_steps`` of ``max_steps``,
+    so a short run reaches its peak rate as a long one does."""
     if progress is None:
+        if step < cfg.warmup_steps:
+            return cfg.lr * (step + 1) / cfg.warmup_steps
         progress = (step - cfg.warmup_steps) / max(1, cfg.max_steps - cfg.warmup_steps)
+    else:
+        warm = min(1.0, cfg.warmup_steps / max(1, cfg.max_steps))
+        if progress < warm:
+            return cfg.lr * max(progress / warm, 1.0 / max(1, cfg.warmup_steps))
+        progress = (progress - warm) / max(1e-9, 1.0 - warm)
     progress = min(1.0, max(0.0, progress))
     cosine = 0.5 * (1.0 + math.cos(math.pi * progress))
     return cfg.lr * (cfg.min_lr_ratio + (1.0 - cfg.min_lr_ratio) * cosine)
 
 
-def batches_forever(ds: ShardDataset, cfg: TrainConfig):
+def micro_batches(ds: ShardDataset, cfg: TrainConfig) -> Iterator[list]:
+    """The training stream: micro-batches (their samples) of epoch after epoch."""
     epoch = 0
     while True:
         ds.set_epoch(epoch)
         n = 0
-        for b in bucketed(
+        for group in bucket_groups(
             iter(ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=cfg.seed + epoch
         ):
             n += 1
-            yield b
+            yield group
         if n == 0:
             raise ValueError("the training split is empty")
         epoch += 1
+
+
+def rank_batches(groups: Iterator[list], rank: int, world: int, skip: int = 0) -> Iterator[Batch]:
+    """This rank's share of the stream: micro-batch ``i`` goes to rank ``i % world``, after
+    the first ``skip`` (those a resumed run has trained on). One process with
+    ``grad_accum`` k*w and w processes with k each train on the same micro-batches per
+    step, so they learn the same."""
+    for i, group in enumerate(groups):
+        if i >= skip and i % world == rank:
+            yield collate(group)
 
 
 @torch.no_grad()
@@ -132,6 +151,51 @@ def evaluate_loss(model: HairTransformer, batches: list[Batch], cfg: TrainConfig
     return {"loss": tot / max(n, 1), **{k: v / max(n, 1) for k, v in parts.items()}}
 
 
+HISTORY_FILE = "history.jsonl"
+
+
+def read_history(out: str | Path) -> list[dict]:
+    """The rows a run in ``out`` has logged, one per step (also while it runs)."""
+    path = Path(out) / HISTORY_FILE
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+class History:
+    """``out/history.jsonl``, a line per step as it ends (a run cut short keeps its curve);
+    a resumed run keeps the rows up to its checkpoint and goes on from there."""
+
+    def __init__(self, out: Path, start: int):
+        out.mkdir(parents=True, exist_ok=True)
+        self.path = out / HISTORY_FILE
+        kept = [r for r in read_history(out) if r["step"] <= start] if start else []
+        self.rows: list[dict] = []
+        self.fh = self.path.open("w")
+        for r in kept:
+            self.fh.write(json.dumps(r) + "\n")
+        self.fh.flush()
+
+    def add(self, row: dict) -> None:
+        self.rows.append(row)
+        self.fh.write(json.dumps(row) + "\n")
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+def _all_mean(values: list[float], world: int) -> list[float]:
+    """The sum over ranks of each value (DDP), divided by the ranks for all but the last
+    (the token count, a sum)."""
+    if world == 1:
+        return values
+    t = torch.tensor(values, dtype=torch.float64)
+    torch.distributed.all_reduce(t)
+    *means, total = t.tolist()
+    return [m / world for m in means] + [total]
+
+
 def train(
     cfg: TrainConfig,
     shards: str | Path,
@@ -139,14 +203,19 @@ def train(
     out: str | Path,
     *,
     resume: str | Path | None = None,
-    live_dir: str | Path | None = None,
+    log: Callable[[dict], None] | None = None,
     progress: bool = True,
     minutes: float | None = None,
+    until: int | None = None,
 ) -> dict:
     """Train ``cfg`` on the train split; returns the final metrics (also ``out/metrics.json``).
 
-    ``minutes``: a wall-clock budget instead of ``max_steps``; the learning rate then
-    decays over the time spent."""
+    Writes as it goes: ``out/history.jsonl`` a row per step, a checkpoint every
+    ``checkpoint_every`` steps or ``checkpoint_minutes``. ``minutes``: a wall-clock budget
+    instead of ``max_steps``, over which the learning rate warms up and decays. ``until``:
+    stop after that step, as a run cut short would, leaving a checkpoint to ``resume``
+    from: the resumed run goes on with the same rates and micro-batches. ``log``: called
+    with each row (rank 0), e.g. DVCLive's."""
     rank, world, device = setup_distributed()
     bound_heap()
     torch.manual_seed(cfg.seed + rank)
@@ -167,16 +236,7 @@ def train(
         ddp = torch.nn.parallel.DistributedDataParallel(
             model, device_ids=[device] if device.type == "cuda" else None
         )
-
-    train_ds = ShardDataset.of_model(
-        shards,
-        pointclouds,
-        cfg.model,
-        "train",
-        seed=cfg.seed,
-        rank=rank,
-        world=world,
-    )
+    train_ds = ShardDataset.of_model(shards, pointclouds, cfg.model, "train", seed=cfg.seed)
     val_ds = ShardDataset.of_model(
         shards, pointclouds, cfg.model, "val", seed=cfg.seed + 1, shuffle=False
     )
@@ -185,28 +245,23 @@ def train(
         val.append(b)
         if len(val) >= cfg.eval_batches:
             break
-    live = None
-    if live_dir is not None and rank == 0:
-        from dvclive import Live
-
-        live = Live(
-            dir=str(live_dir), save_dvc_exp=False, dvcyaml=False, report=None, resume=bool(resume)
-        )
-        live.log_params({"config": json.dumps(cfg.to_dict()), "parameters": parameter_count(model)})
-    it = batches_forever(train_ds, cfg)
+    per_step = cfg.grad_accum * world
+    it = rank_batches(micro_batches(train_ds, cfg), rank, world, skip=start * per_step)
     budget = None if minutes is None else 60.0 * minutes
     n_steps = cfg.max_steps if budget is None else 10**9
+    if until is not None:
+        n_steps = min(n_steps, until)
+    history = History(out, start) if rank == 0 else None
     bar = tqdm(range(start, n_steps), disable=not progress or rank != 0, desc="train", unit="step")
-    history = []
-    t0, tokens = time.perf_counter(), 0
-    metrics: dict = {}
+    t0, tokens, saved = time.perf_counter(), 0, time.perf_counter()
     cond_params = list(model.condition.parameters())
+    row: dict = {}
     for step in bar:
         elapsed = time.perf_counter() - t0
         lr = lr_at(step, cfg, None if budget is None else elapsed / budget)
         for g in opt.param_groups:
             g["lr"] = lr
-        loss_acc, ce_acc = 0.0, 0.0
+        loss_acc, ce_acc, step_tokens = 0.0, 0.0, 0
         for micro in range(cfg.grad_accum):
             batch = next(it).to(device)
             sync = (
@@ -219,7 +274,9 @@ def train(
                 (loss / cfg.grad_accum).backward()
             loss_acc += float(loss.detach()) / cfg.grad_accum
             ce_acc += float(logits["parts"]["ce"]) / cfg.grad_accum
-            tokens += int((batch.kind == POINT).sum())
+            step_tokens += int((batch.kind == POINT).sum())
+        loss_acc, ce_acc, step_tokens = _all_mean([loss_acc, ce_acc, step_tokens], world)
+        tokens += step_tokens
         # the condition encoder's share of the gradient: is the point cloud used at all?
         cond_grad = float(
             torch.norm(torch.stack([p.grad.norm() for p in cond_params if p.grad is not None]))
@@ -236,51 +293,54 @@ def train(
             "lr": lr,
             "grad_norm": grad_norm,
             "cond_grad_norm": cond_grad,
+            "tokens": int(tokens),
             "tokens_per_s": rate,
             "seconds": time.perf_counter() - t0,
         }
         last = step + 1 == n_steps or (budget is not None and row["seconds"] >= budget)
         if val and ((step + 1) % cfg.eval_every == 0 or last or step == start):
             row.update({f"val_{k}": v for k, v in evaluate_loss(model, val, cfg, device).items()})
-        history.append(row)
-        if live is not None:
-            for k, v in row.items():
-                if k != "step":
-                    live.log_metric(
-                        k.replace("_", "/", 1) if k.startswith(("train_", "val_")) else k, v
-                    )
-            live.next_step()
-        if rank == 0 and ((step + 1) % cfg.checkpoint_every == 0 or last):
+        if history is not None:
+            history.add(row)
+            if log is not None:
+                log(row)
+        due = (step + 1) % cfg.checkpoint_every == 0
+        due = due or time.perf_counter() - saved >= 60.0 * cfg.checkpoint_minutes
+        if rank == 0 and (due or last):
             checkpoint.save(model_path(out), model, cfg, step=step + 1, optimizer=opt)
+            saved = time.perf_counter()
         if last:
             break
-    if rank == 0 and history:
-        vals = [h for h in history if "val_loss" in h]
-        metrics = {
-            "steps": history[-1]["step"],
-            "train_loss": history[-1]["train_loss"],
-            "train_ce": history[-1]["train_ce"],
-            "tokens_per_s": history[-1]["tokens_per_s"],
-            "seconds": history[-1]["seconds"],
-            "parameters": parameter_count(model),
-        }
-        if vals:
-            metrics.update(
-                {
-                    "val_loss_first": vals[0]["val_loss"],
-                    "val_loss": vals[-1]["val_loss"],
-                    "val_ce": vals[-1]["val_ce"],
-                }
-            )
-        out.mkdir(parents=True, exist_ok=True)
-        metrics_path(out).write_text(json.dumps(metrics, indent=2))
-        (out / "history.json").write_text(json.dumps(history))
-        if live is not None:
-            for k, v in metrics.items():
-                live.summary[k] = v
-            live.end()
+    metrics: dict = {}
+    if history is not None:
+        history.close()
+        metrics = _summary(history.rows, parameter_count(model))
+        if metrics:
+            metrics_path(out).write_text(json.dumps(metrics, indent=2))
     if world > 1:
         torch.distributed.destroy_process_group()
+    return metrics
+
+
+def _summary(rows: list[dict], parameters: int) -> dict:
+    """The final metrics of a run from the rows it logged."""
+    if not rows:
+        return {}
+    last = rows[-1]
+    metrics = {
+        "steps": last["step"],
+        **{k: last[k] for k in ("train_loss", "train_ce", "tokens_per_s", "seconds")},
+        "parameters": parameters,
+    }
+    vals = [r for r in rows if "val_loss" in r]
+    if vals:
+        metrics.update(
+            {
+                "val_loss_first": vals[0]["val_loss"],
+                "val_loss": vals[-1]["val_loss"],
+                "val_ce": vals[-1]["val_ce"],
+            }
+        )
     return metrics
 
 
@@ -295,8 +355,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pointclouds", help="point-cloud folder (default: beside the shards)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--resume", help="checkpoint to resume from")
-    ap.add_argument("--live", help="DVCLive folder for metrics and plots")
     ap.add_argument("--steps", type=int, help="override max_steps")
+    ap.add_argument("--minutes", type=float, help="a wall-clock budget instead of max_steps")
+    ap.add_argument(
+        "--until", type=int, help="stop after this step (a checkpoint to --resume from)"
+    )
     ap.add_argument("--precision", choices=["auto", "bf16", "fp32"])
     args = ap.parse_args(argv)
     over = {}
@@ -308,20 +371,11 @@ def main(argv: list[str] | None = None) -> int:
     shards = Path(args.shards)
     clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(shards)
     logging.basicConfig(level=logging.INFO)
-    metrics = train(cfg, shards, clouds, args.out, resume=args.resume, live_dir=args.live)
+    metrics = train(
+        cfg, shards, clouds, args.out, resume=args.resume, minutes=args.minutes, until=args.until
+    )
     print(json.dumps(metrics, indent=2))  # noqa: T201
     return 0
-
-
-def stage_main() -> None:
-    """The DVC ``train`` stage: the configured preset on the shards, curves through DVCLive."""
-    logging.basicConfig(level=logging.INFO)
-    params = load_params()
-    over = {} if params.train.max_steps is None else {"max_steps": params.train.max_steps}
-    cfg = load_config(params.train.config, over)
-    train(
-        cfg, params.shards.out, params.pointclouds.out, params.train.out, live_dir=params.train.live
-    )
 
 
 if __name__ == "__main__":

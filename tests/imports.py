@@ -7,16 +7,19 @@ Used by the layering test and the DVC-deps test. A module ``a.b.c`` also runs th
 from __future__ import annotations
 
 import ast
+import sys
 from functools import cache
 from pathlib import Path
 
 #: the project's packages (folders at the root with an __init__.py)
 PACKAGES = ("schemas", "pipeline", "stages", "model", "animehair")
+#: what an import may name besides them: the benchmarks are scripts that import the rest
+IMPORTABLE = (*PACKAGES, "benchmarks")
 
 
 def module_file(root: Path, module: str) -> Path | None:
     """The file of a project module, or None when ``module`` is not one."""
-    if module.split(".")[0] not in PACKAGES:
+    if module.split(".")[0] not in IMPORTABLE:
         return None
     base = root.joinpath(*module.split("."))
     if (base / "__init__.py").is_file():
@@ -91,3 +94,23 @@ def closure(root: Path, module: str) -> set[str]:
         seen.add(m)
         todo.extend(deps(m))
     return seen
+
+
+def external_imports(root: Path, module: str) -> list[tuple[str, int]]:
+    """(top-level name, line) of every import in ``module`` of something that is neither
+    the project's nor the standard library's."""
+    path = module_file(root, module)
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            names = [node.module or ""]
+        else:
+            continue
+        for name in names:
+            top = name.split(".")[0]
+            if top and top != "__future__" and top not in sys.stdlib_module_names:
+                if top not in IMPORTABLE:
+                    found.append((top, node.lineno))
+    return found

@@ -57,6 +57,7 @@ def test_repro_runs_everything_then_nothing(project):
     assert (project / "metrics" / "shards.json").exists()
     assert (project / "plots" / "stats" / "histograms.png").exists()
     assert (project / "dvclive" / "metrics.json").exists()
+    assert (project / "dvclive" / "plots" / "metrics" / "train" / "loss.tsv").exists()
     assert json.loads((project / "metrics" / "evaluate.json").read_text())["hairstyles"] == 1
     again = _run(["dvc", "repro"], project)
     assert _ran(again) == []

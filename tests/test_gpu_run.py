@@ -28,5 +28,9 @@ def test_gpu_run_smoke(tmp_path):
     ev = report["evaluation"]
     assert ev["hairstyles"] == 2
     for method in ("model", "random_train", "retrieval", "floor"):
-        assert ev[method]["chamfer"] is not None or method == "model", method
-    assert (out / "contact_sheet.png").exists() and (out / "history.json").exists()
+        assert ev[method]["chamfer"]["median"] > 0, method  # a failed sample scores worst
+    assert sum(ev["failures"].values()) <= ev["hairstyles"]
+    steps = [json.loads(line)["step"] for line in (out / "history.jsonl").open()]
+    assert steps == list(range(1, report["train"]["steps"] + 1))
+    rows = (out / "eval" / "rows.jsonl").read_text().splitlines()
+    assert len(rows) == 2 and (out / "eval" / "contact_sheet.png").exists()

@@ -11,6 +11,7 @@ import torch
 import trimesh
 
 from model.config import cpu_tiny
+from model.metrics import WORST
 from model.network import HairTransformer
 from model.sample import (
     SampleConfig,
@@ -271,20 +272,16 @@ def test_evaluate_draws_the_baselines_from_another_build(built, real_vroid, para
     assert row["source"] == "hair_Vita.vrm"
     assert {row["random_train_id"], row["retrieval_id"]} <= train_ids
     metrics = json.loads((ev / "metrics.json").read_text())
-    assert metrics["failures"]["no_source"] == 0  # scored against Vita's own mesh
+    assert metrics["reference"] == {"source": 1, "cloud": 0}  # Vita's own mesh
+    # an untrained model within 30 tokens fails, and the failure is scored, not dropped
+    assert sum(metrics["failures"].values()) == 1 and row["failed"] in metrics["failures"]
+    assert metrics["model"]["chamfer"]["median"] == WORST["chamfer"]
+    assert [json.loads(x)["hairstyle_id"] for x in (ev / "rows.jsonl").open()] == [
+        row["hairstyle_id"]
+    ]
     floor, retrieval = (metrics[m]["chamfer"]["median"] for m in ("floor", "retrieval"))
     assert 0 < floor < retrieval  # no generated hairstyle is Vita
     assert (ev / "contact_sheet.png").stat().st_size > 0
-
-
-def _guided_model() -> HairTransformer:
-    torch.manual_seed(0)
-    cfg = dataclasses.replace(cpu_tiny().model, condition_dropout=0.1)
-    model = HairTransformer(cfg).eval()
-    with torch.no_grad():  # a null condition unlike any cloud's (it starts at zero)
-        model.null_cond.normal_(std=1.0)
-        model.null_glob.normal_(std=1.0)
-    return model
 
 
 def test_root_temperature_draws_the_roots_only():

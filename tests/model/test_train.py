@@ -1,4 +1,5 @@
-"""Training on the shards of a real build: CLI, checkpoints, resume, DVCLive, DDP."""
+"""Training on the shards of a real build: the CLI, checkpoints, a run cut short and
+resumed, and DDP on CPU processes learning what one process learns."""
 
 from __future__ import annotations
 
@@ -7,14 +8,16 @@ import os
 import subprocess
 import sys
 
+import numpy as np
+
 from animehair.cli import main
 from model import checkpoint
+from model.train import read_history
 from tests.conftest import REPO
 
 
-def test_train_cli_resume_and_live(built, tmp_path):
-    out, live = tmp_path / "m", tmp_path / "live"
-    args = [
+def _args(built, out, steps, *more):
+    return [
         "train",
         "--config",
         "cpu_tiny",
@@ -22,28 +25,52 @@ def test_train_cli_resume_and_live(built, tmp_path):
         str(built / "shards"),
         "--out",
         str(out),
-        "--live",
-        str(live),
         "--steps",
-        "6",
+        str(steps),
+        "--precision",
+        "fp32",
+        *more,
     ]
-    assert main(args) == 0
-    metrics = json.loads((out / "metrics.json").read_text())
+
+
+def _losses(out) -> np.ndarray:
+    return np.array([r["train_loss"] for r in read_history(out)])
+
+
+def test_a_run_cut_short_and_resumed_continues_its_curve(built, tmp_path):
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert main(_args(built, whole, 6)) == 0
+    metrics = json.loads((whole / "metrics.json").read_text())
     assert metrics["steps"] == 6 and metrics["val_loss"] < metrics["val_loss_first"]
-    _, cfg, step = checkpoint.load(out / "model.safetensors")
+    _, cfg, step = checkpoint.load(whole / "model.safetensors")
     assert step == 6 and cfg.max_steps == 6
-    assert (out / "model.optim.pt").exists()
-    assert (live / "metrics.json").exists() and (
-        live / "plots" / "metrics" / "train" / "loss.tsv"
-    ).exists()
-    # resume to step 9: the history continues from the checkpoint
-    assert main([*args[:-1], "9", "--resume", str(out / "model.safetensors")]) == 0
-    hist = json.loads((out / "history.json").read_text())
-    assert [h["step"] for h in hist] == [7, 8, 9]
+    assert (whole / "model.optim.pt").exists()
+
+    assert main(_args(built, cut, 6, "--until", "3")) == 0
+    assert [r["step"] for r in read_history(cut)] == [1, 2, 3]  # written as it went
+    assert checkpoint.load(cut / "model.safetensors")[2] == 3
+    assert main(_args(built, cut, 6, "--resume", str(cut / "model.safetensors"))) == 0
+    assert [r["step"] for r in read_history(cut)] == [1, 2, 3, 4, 5, 6]
+    np.testing.assert_allclose(_losses(cut), _losses(whole), rtol=1e-5)
+    lrs = [[r["lr"] for r in read_history(d)] for d in (cut, whole)]
+    assert lrs[0] == lrs[1]
 
 
-def test_ddp_two_cpu_processes(built, tmp_path):
-    out = tmp_path / "ddp"
+def test_two_ddp_processes_learn_what_one_does(built, tmp_path):
+    """The same global batch (2 micro-batches a step): one process accumulating two, or
+    two gloo processes with one each, give the same loss curve."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    config = tmp_path / "accum2.json"
+    config.write_text(json.dumps({"preset": "cpu_tiny", "grad_accum": 2}))
+    common = [
+        "--shards",
+        str(built / "shards"),
+        "--steps",
+        "5",
+        "--precision",
+        "fp32",
+    ]
+    assert main(["train", "--config", str(config), "--out", str(one), *common]) == 0
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     cmd = [
         sys.executable,
@@ -57,15 +84,13 @@ def test_ddp_two_cpu_processes(built, tmp_path):
         "model.train",
         "--config",
         "cpu_tiny",
-        "--shards",
-        str(built / "shards"),
         "--out",
-        str(out),
-        "--steps",
-        "3",
+        str(two),
+        *common,
     ]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
-    assert json.loads((out / "metrics.json").read_text())["steps"] == 3
-    _, _, step = checkpoint.load(out / "model.safetensors")
-    assert step == 3
+    assert checkpoint.load(two / "model.safetensors")[2] == 5
+    np.testing.assert_allclose(_losses(two), _losses(one), rtol=1e-4)
+    tokens = [[r["tokens"] for r in read_history(d)] for d in (one, two)]
+    assert tokens[0] == tokens[1]  # both ranks' tokens are counted
