@@ -7,6 +7,7 @@ import dataclasses
 import json
 import shutil
 import struct
+import subprocess
 import time
 from pathlib import Path
 
@@ -27,6 +28,20 @@ def source_version(*folders: str) -> str:
 
     code = sorted(f for d in folders for f in (REPO / d).rglob("*.py"))
     return hashlib.sha256(b"".join(f.read_bytes() for f in code)).hexdigest()[:8]
+
+
+def copy_project(dst: Path) -> Path:
+    """A copy of the repository's tracked files without the outputs ``dvc repro`` makes
+    (metrics, plots, the lock), for tests that run DVC on a project of their own."""
+    files = subprocess.run(
+        ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout.split()
+    for rel in files:
+        if rel.startswith(("metrics/", "plots/")) or rel == "dvc.lock":
+            continue
+        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / rel, dst / rel)
+    return dst
 
 
 def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:

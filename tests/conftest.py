@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -23,20 +21,6 @@ REAL_FILES = (
 )
 #: characters in the test corpus: one of every defect kind, the rest clean
 N_TEST = 22
-
-
-def copy_project(dst: Path) -> Path:
-    """A copy of the repository's tracked files without the outputs ``dvc repro`` makes
-    (metrics, plots, the lock), for tests that run DVC on a project of their own."""
-    files = subprocess.run(
-        ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
-    ).stdout.split()
-    for rel in files:
-        if rel.startswith(("metrics/", "plots/")) or rel == "dvc.lock":
-            continue
-        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(REPO / rel, dst / rel)
-    return dst
 
 
 def in_process(params: Params) -> Params:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.conftest import copy_project
+from benchmarks.common import copy_project
 
 BIN = Path(sys.executable).parent
 

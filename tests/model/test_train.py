@@ -94,3 +94,16 @@ def test_two_ddp_processes_learn_what_one_does(built, tmp_path):
     np.testing.assert_allclose(_losses(two), _losses(one), rtol=1e-4)
     tokens = [[r["tokens"] for r in read_history(d)] for d in (one, two)]
     assert tokens[0] == tokens[1]  # both ranks' tokens are counted
+
+
+def test_a_time_budget_warms_up_over_the_presets_share_of_it():
+    from model.config import gpu_large
+    from model.train import lr_at
+
+    cfg = gpu_large()  # 2,000 warm-up steps of 200,000: the first 1% of the budget
+    assert lr_at(0, cfg, progress=0.005) == cfg.lr * 0.5
+    assert lr_at(0, cfg, progress=0.01) == cfg.lr  # the peak, however few steps were made
+    assert lr_at(0, cfg, progress=1.0) == cfg.lr * cfg.min_lr_ratio
+    assert lr_at(0, cfg, progress=0.0) == cfg.lr / cfg.warmup_steps  # never zero
+    # by steps, as before: the peak after warmup_steps
+    assert lr_at(cfg.warmup_steps - 1, cfg) == cfg.lr

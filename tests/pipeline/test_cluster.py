@@ -22,9 +22,10 @@ import pytest
 import yaml
 
 from animehair.build import build
+from benchmarks.common import copy_project
 from pipeline.run.layout import cloud_files, shard_files, stage_parts
 from stages.synthesize import synthesize
-from tests.conftest import REPO, copy_project, small_params
+from tests.conftest import REPO, small_params
 
 BIN = Path(sys.executable).parent
 
