@@ -4,10 +4,12 @@
 #   - trains the paper config (6 layers, 768 wide) in bf16 with SDPA for 6 minutes;
 #   - samples and evaluates 20 test hairstyles against the baselines;
 #   - writes tokens/s, the model FLOPs utilization, the metrics and the contact sheet
-#     under $OUT (benchmarks/gpu_run.py says how each is measured).
+#     under $OUT as each is reached, so a run cut short still returns what it did
+#     (benchmarks/gpu_run.py says how each is measured).
 # The GPU image has torch, numpy, scipy, pyarrow, matplotlib, safetensors and pyyaml; the
 # project's other needs travel as wheels: run `make gpu-wheels` here first, then carry
-# `.whl` (device tool: carry [".whl"]). --smoke runs the same path on a CPU at toy sizes
+# `.whl` (device tool: carry [".whl"]). tests/test_gpu_imports.py checks that the run
+# imports nothing else. --smoke runs the same path on a CPU at toy sizes
 # in under a minute (tests/test_gpu_run.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."

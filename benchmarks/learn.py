@@ -13,6 +13,8 @@ flatter the model:
   original meshes; the test split is scored once, with the chosen settings;
 - every one of the ``--tests`` test hairstyles counts: a failed sample (no card, or the
   token limit hit) is scored worst (``model.metrics.WORST``) and counted;
+- Chamfer, Hausdorff and Voxel-IoU are scored (not the EMD and the card-level variants
+  of the evaluate stage, whose exact assignments would take most of the run's time);
 - each median comes with its 95% bootstrap interval, beside the baselines measured on the
   same hairstyles: a random training hairstyle, the training hairstyle nearest to the
   input cloud by Chamfer distance (retrieval), and the representation's own round trip
@@ -124,6 +126,11 @@ CANDIDATES = {
 }
 
 
+#: the metrics scored here: EMD and the card-level variants (the evaluate stage's, and
+#: ``animehair evaluate``'s) would take most of the run's time on a CPU
+LEARN_METRICS = ("chamfer", "hausdorff", "voxel_iou")
+
+
 def judge(ckpt: Path, data: Path, root: Path, params, args, scratch: Path) -> dict:
     """Choose the sampling settings on the validation split, then score the test split
     once with them; returns both evaluations and the choice."""
@@ -136,7 +143,9 @@ def judge(ckpt: Path, data: Path, root: Path, params, args, scratch: Path) -> di
             data,
             data / POINTCLOUDS_DIR,
             scratch / "val",
-            cfg=EvalConfig(args.val, "val", 0, sample, batch=args.batch),
+            cfg=EvalConfig(
+                args.val, "val", 0, sample, batch=args.batch, metrics=("chamfer",), card_level=False
+            ),
             reference=reference,
         )
         on_val[name] = ev["model"]["chamfer"]["median"]
@@ -149,7 +158,14 @@ def judge(ckpt: Path, data: Path, root: Path, params, args, scratch: Path) -> di
         data / POINTCLOUDS_DIR,
         scratch / "test",
         cfg=EvalConfig(
-            args.tests, "test", 0, sample, batch=args.batch, prefix_cards=args.prefix_cards
+            args.tests,
+            "test",
+            0,
+            sample,
+            batch=args.batch,
+            prefix_cards=args.prefix_cards,
+            metrics=LEARN_METRICS,
+            card_level=False,
         ),
         reference=reference,
     )
@@ -184,7 +200,7 @@ def score_real(ckpt: Path, data: Path, sample: SampleConfig, real_dir: Path, out
         real,
         real / POINTCLOUDS_DIR,
         out,
-        cfg=EvalConfig(n, "test", 0, sample, batch=n),
+        cfg=EvalConfig(n, "test", 0, sample, batch=n, metrics=LEARN_METRICS, card_level=False),
         reference=reference_surface(real_dir, params),
         train_from=(data, data / POINTCLOUDS_DIR),
     )
@@ -233,7 +249,9 @@ def main() -> None:
     )
     ap.add_argument("--override", default="{}", help="JSON of config keys to override")
     ap.add_argument(
-        "--reuse-model", action="store_true", help="score the last run's models, no training"
+        "--reuse-model",
+        action="store_true",
+        help="score the last run's model of each seed trained the same way (train the others)",
     )
     ap.add_argument(
         "--model",
@@ -270,15 +288,19 @@ def main() -> None:
     for seed in range(args.seeds):
         cfg = load_config(args.preset, {**json.loads(args.override), "seed": seed})
         out = Path(args.model) / f"seed{seed}"
-        if args.reuse_model:
-            if not (metrics_path(out).exists() and model_path(out).exists()):
-                raise SystemExit(f"--reuse-model: no trained model in {out}; train it first")
+        # what the model was trained on and how: a model is reused only for the same
+        trained_as = {"data": data.name, "preset": args.preset, "minutes": args.minutes}
+        trained_as["override"] = json.loads(args.override)
+        marker = out / "learn.json"
+        same = marker.exists() and json.loads(marker.read_text()) == trained_as
+        if args.reuse_model and same and model_path(out).exists():
             metrics = json.loads(metrics_path(out).read_text())
         else:
             shutil.rmtree(out, ignore_errors=True)
             metrics = train(
                 cfg, data, data / POINTCLOUDS_DIR, out, minutes=args.minutes, progress=False
             )
+            marker.write_text(json.dumps(trained_as))
         ckpt = model_path(out)
         unigram = unigram_ce(data, cfg.model.tokenizer)
         vce, vce_shuffled = val_ce(ckpt, data), val_ce(ckpt, data, shuffled=True)

@@ -43,7 +43,7 @@ import torch
 from model import checkpoint
 from model.baselines import train_pool
 from model.data import hairstyle_sequence
-from model.metrics import WORST, all_metrics, card_metrics, median_interval
+from model.metrics import NAMES, WORST, all_metrics, card_metrics, median_interval
 from model.sample import SampleConfig, card_prefix, generate, mesh_points, to_hairstyle
 from model.tokenizer import decode_points, encode_points
 from pipeline.dataset import records as rec
@@ -66,7 +66,7 @@ METHODS = ("model", "random_train", "retrieval", "floor")
 #: hairstyles moved from 0.0130 to 0.0086 when only the draws' seeds changed (the same
 #: hairstyles, new file hashes); the mean of 8 draws estimates what chance scores
 RANDOM_DRAWS = 8
-METRICS = ("chamfer", "emd", "hausdorff", "voxel_iou", "voxel_iou_32")
+METRICS = NAMES
 #: test hairstyles drawn on the contact sheet
 SHEET_ROWS = 6
 
@@ -84,6 +84,10 @@ class EvalConfig:
     #: each test hairstyle's first true cards are given (teacher-forced), the model goes
     #: on from there: how much of the error is in how a hairstyle starts (0: none given)
     prefix_cards: int = 0
+    #: the metrics scored (all by default), and whether the card-level variants are: the
+    #: EMD's exact assignments cost most of an evaluation's time on a CPU
+    metrics: tuple[str, ...] = METRICS
+    card_level: bool = True
 
     @classmethod
     def from_params(cls, e: EvaluateParams, *, split: str = "test") -> EvalConfig:
@@ -191,7 +195,7 @@ def evaluate(
             orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
             gt, n_tris = (cloud[:, :3], None) if orig is None else orig
             pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
-            row = _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws_of[j])
+            row = _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws_of[j], cfg)
             row["reference"] = "cloud" if orig is None else "source"
             rows.append(row)
             rows_file.write(json.dumps(row, default=lambda x: x.item()) + "\n")
@@ -222,7 +226,7 @@ def evaluate(
     return metrics
 
 
-def _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws) -> dict:
+def _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws, cfg: EvalConfig) -> dict:
     """One test hairstyle's row: the model (a failed sample scored worst) and the
     baselines against the reference points ``gt``."""
     failed = failure_of(g)
@@ -247,17 +251,21 @@ def _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws) -> dict:
         "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
         "retrieval": baseline[picks["retrieval"]],
     }
+    names = cfg.metrics
     if failed is None:
         scored["model"] = mesh_points(pred, N_EVAL_POINTS, seed + 1)
-        cards = card_metrics(_card_clouds(pred, seed), _card_clouds(h, seed), seed=seed)
-        row.update({f"model_{k}": v for k, v in cards.items()})
+        if cfg.card_level:
+            cards = card_metrics(_card_clouds(pred, seed), _card_clouds(h, seed), seed=seed)
+            row.update({f"model_{k}": v for k, v in cards.items()})
     else:
-        row.update({f"model_{k}": v for k, v in WORST.items()})
-        row.update({f"model_card_{k}": v for k, v in WORST.items()})
+        row.update({f"model_{k}": WORST[k] for k in names})
+        if cfg.card_level:
+            row.update({f"model_card_{k}": v for k, v in WORST.items()})
     for method, pts in scored.items():
-        row.update({f"{method}_{k}": v for k, v in all_metrics(pts, gt, seed=seed).items()})
-    chance = [all_metrics(baseline[d], gt, seed=seed) for d in draws]
-    row.update({f"random_train_{k}": float(np.mean([m[k] for m in chance])) for k in METRICS})
+        m = all_metrics(pts, gt, seed=seed, names=names)
+        row.update({f"{method}_{k}": v for k, v in m.items()})
+    chance = [all_metrics(baseline[d], gt, seed=seed, names=names) for d in draws]
+    row.update({f"random_train_{k}": float(np.mean([m[k] for m in chance])) for k in names})
     return row
 
 
@@ -311,6 +319,8 @@ def summarize(rows: list[dict], seconds: float, sample: SampleConfig) -> dict:
         "reference": {k: sum(r["reference"] == k for r in rows) for k in ("source", "cloud")},
         "sampling": {
             "temperature": sample.temperature,
+            # a card's first point drawn at its own temperature (None: ``temperature``)
+            "root_temperature": sample.root_temperature,
             "top_k": sample.top_k,
             "seed": sample.seed,
             # the one draw of greedy decoding: the root after a cut copy, at this

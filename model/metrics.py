@@ -73,14 +73,22 @@ def voxel_iou(a: np.ndarray, b: np.ndarray, *, res: int = VOXEL_RES, bounds=VOXE
     return len(va & vb) / union if union else 1.0
 
 
-def all_metrics(a: np.ndarray, b: np.ndarray, *, seed: int = 0) -> dict[str, float]:
-    return {
-        "chamfer": chamfer(a, b),
-        "emd": emd(a, b, seed=seed),
-        "hausdorff": hausdorff(a, b),
-        "voxel_iou": voxel_iou(a, b),
-        "voxel_iou_32": voxel_iou(a, b, res=VOXEL_RES_OFFICIAL),
+#: every metric, by name
+NAMES = ("chamfer", "emd", "hausdorff", "voxel_iou", "voxel_iou_32")
+
+
+def all_metrics(
+    a: np.ndarray, b: np.ndarray, *, seed: int = 0, names: tuple[str, ...] = NAMES
+) -> dict[str, float]:
+    """The metrics ``names`` (default: all; the EMD's exact assignment costs the most)."""
+    fns = {
+        "chamfer": lambda: chamfer(a, b),
+        "emd": lambda: emd(a, b, seed=seed),
+        "hausdorff": lambda: hausdorff(a, b),
+        "voxel_iou": lambda: voxel_iou(a, b),
+        "voxel_iou_32": lambda: voxel_iou(a, b, res=VOXEL_RES_OFFICIAL),
     }
+    return {k: fns[k]() for k in names}
 
 
 #: cards compared with each card when matching: the nearest by centroid
@@ -111,8 +119,7 @@ def card_metrics(
     of least Chamfer distance and every true card to its nearest predicted card; the
     metrics of all matched pairs are averaged (both directions pooled)."""
     if not pred_cards or not true_cards:
-        names = ("chamfer", "emd", "hausdorff", "voxel_iou", "voxel_iou_32")
-        return {f"card_{k}": float("nan") for k in names}
+        return {f"card_{k}": float("nan") for k in NAMES}
     tp, tt = [cKDTree(c) for c in pred_cards], [cKDTree(c) for c in true_cards]
     pairs = list(enumerate(_match(pred_cards, true_cards, tp, tt)))
     pairs += [(i, j) for j, i in enumerate(_match(true_cards, pred_cards, tt, tp))]

@@ -256,8 +256,8 @@ def train(
     t0, tokens, saved = time.perf_counter(), 0, time.perf_counter()
     cond_params = list(model.condition.parameters())
     row: dict = {}
+    elapsed = 0.0  # the same on every rank (reduced each step): rates and the stop agree
     for step in bar:
-        elapsed = time.perf_counter() - t0
         lr = lr_at(step, cfg, None if budget is None else elapsed / budget)
         for g in opt.param_groups:
             g["lr"] = lr
@@ -275,7 +275,9 @@ def train(
             loss_acc += float(loss.detach()) / cfg.grad_accum
             ce_acc += float(logits["parts"]["ce"]) / cfg.grad_accum
             step_tokens += int((batch.kind == POINT).sum())
-        loss_acc, ce_acc, step_tokens = _all_mean([loss_acc, ce_acc, step_tokens], world)
+        loss_acc, ce_acc, elapsed, step_tokens = _all_mean(
+            [loss_acc, ce_acc, time.perf_counter() - t0, step_tokens], world
+        )
         tokens += step_tokens
         # the condition encoder's share of the gradient: is the point cloud used at all?
         cond_grad = float(
@@ -284,7 +286,7 @@ def train(
         grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip))
         opt.step()
         opt.zero_grad(set_to_none=True)
-        rate = tokens / (time.perf_counter() - t0)
+        rate = tokens / max(elapsed, 1e-9)
         bar.set_postfix(loss=f"{loss_acc:.3f}", tok_s=f"{rate:.0f}")
         row = {
             "step": step + 1,
@@ -295,9 +297,9 @@ def train(
             "cond_grad_norm": cond_grad,
             "tokens": int(tokens),
             "tokens_per_s": rate,
-            "seconds": time.perf_counter() - t0,
+            "seconds": elapsed,
         }
-        last = step + 1 == n_steps or (budget is not None and row["seconds"] >= budget)
+        last = step + 1 == n_steps or (budget is not None and elapsed >= budget)
         if val and ((step + 1) % cfg.eval_every == 0 or last or step == start):
             row.update({f"val_{k}": v for k, v in evaluate_loss(model, val, cfg, device).items()})
         if history is not None:
