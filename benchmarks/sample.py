@@ -140,7 +140,8 @@ def evaluate_seconds(n_tokens: int) -> None:
     from animehair.build import build, reference_surface
     from benchmarks.common import CACHE, corpus, in_process
     from model import checkpoint
-    from model.evaluate import METHODS, EvalConfig, evaluate
+    from model.evaluate import EvalConfig, evaluate
+    from model.summary import METHODS
     from pipeline.run.params import default_params
 
     params = in_process(default_params()).replace(shards={"test_size": 3, "val_size": 2})

@@ -43,8 +43,9 @@ import torch
 from model import checkpoint
 from model.baselines import train_pool
 from model.data import hairstyle_sequence
-from model.metrics import NAMES, WORST, all_metrics, card_metrics, median_interval
+from model.metrics import NAMES, WORST, all_metrics, card_metrics
 from model.sample import SampleConfig, card_prefix, generate, mesh_points, to_hairstyle
+from model.summary import summarize
 from model.tokenizer import decode_points, encode_points
 from pipeline.dataset import records as rec
 from pipeline.dataset.readers import find_clouds, find_hairstyle, iter_hairstyles
@@ -61,10 +62,8 @@ Reference = Callable[[rec.Hairstyle, int, int], "tuple[np.ndarray, int] | None"]
 
 N_EVAL_POINTS = 10_000
 CARD_POINTS = 256
-METHODS = ("model", "random_train", "retrieval", "floor")
-#: the random baseline's draws per test hairstyle. With one draw, the median over 20 test
-#: hairstyles moved from 0.0130 to 0.0086 when only the draws' seeds changed (the same
-#: hairstyles, new file hashes); the mean of 8 draws estimates what chance scores
+#: the random baseline's draws per test hairstyle: one draw's median swings with the draws'
+#: seeds alone, the mean of 8 estimates what chance scores
 RANDOM_DRAWS = 8
 METRICS = NAMES
 #: test hairstyles drawn on the contact sheet
@@ -292,61 +291,6 @@ def _sheet_row(truth: rec.Hairstyle, pred: rec.Hairstyle, picks: dict) -> list:
         cell("retrieval", picks["retrieval"], "front"),
         cell("random train", picks["random_train"], "front"),
     ]
-
-
-def _stat(values) -> dict | None:
-    v = np.array([x for x in values if x is not None], dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if not len(v):
-        return None
-    return {
-        "mean": float(v.mean()),
-        "median": float(np.median(v)),
-        "median_ci95": list(median_interval(v)),
-    }
-
-
-def summarize(rows: list[dict], seconds: float, sample: SampleConfig) -> dict:
-    """Means, medians and the medians' 95% bootstrap intervals over every test hairstyle
-    (a failed sample counts, scored worst), failure counts, and the sampling settings."""
-    n = len(rows)
-    failures = {k: sum(r["failed"] == k for r in rows) for k in ("no_cards", "max_tokens")}
-    out: dict = {
-        "hairstyles": n,
-        "failures": failures,
-        # where the reference points came from: the source mesh, or the stored cloud
-        # (no source files given, as in the DVC stage)
-        "reference": {k: sum(r["reference"] == k for r in rows) for k in ("source", "cloud")},
-        "sampling": {
-            "temperature": sample.temperature,
-            # a card's first point drawn at its own temperature (None: ``temperature``)
-            "root_temperature": sample.root_temperature,
-            "top_k": sample.top_k,
-            "seed": sample.seed,
-            # the one draw of greedy decoding: the root after a cut copy, at this
-            # temperature with the seeded generator (model/rules.py)
-            "copy_temperature": sample.copy_temperature if sample.copy_points else None,
-            "copy_draws": sum(r["copies"] for r in rows),
-        },
-        "seconds_per_hairstyle": seconds / max(n, 1),
-        "eos_rate": float(np.mean([r["ended"] == "eos" for r in rows])) if n else None,
-        "cards_ratio": float(np.median([r["cards_pred"] / r["cards_true"] for r in rows]))
-        if n
-        else None,
-    }
-    for method in METHODS:
-        out[method] = {k: _stat(r.get(f"{method}_{k}") for r in rows) for k in METRICS}
-    out["model"].update(
-        {f"card_{k}": _stat(r.get(f"model_card_{k}") for r in rows) for k in METRICS}
-    )
-    for k in ("cards_true", "cards_pred", "copies", "tokens", "tokens_per_triangle"):
-        out[k] = _stat(r[k] for r in rows)
-    med = {m: (out[m]["chamfer"] or {}).get("median") for m in METHODS}
-    out["model_beats"] = {
-        b: med["model"] is not None and med[b] is not None and med["model"] < med[b]
-        for b in ("random_train", "retrieval")
-    }
-    return out
 
 
 def stage_main() -> None:

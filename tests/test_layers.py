@@ -147,3 +147,17 @@ def test_allowed_imports_are_not_flagged(tmp_path):
         },
     )
     assert violations(root) == []
+
+
+#: the longest a module of the project may be: past it, a module does more than one job
+MAX_MODULE_LINES = 400
+
+
+def test_no_module_is_longer_than_its_limit():
+    long = {
+        str(path.relative_to(REPO)): n
+        for pkg in ("animehair", "pipeline", "stages", "model", "schemas", "benchmarks")
+        for path in sorted((REPO / pkg).rglob("*.py"))
+        if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
+    }
+    assert long == {}
