@@ -87,12 +87,23 @@ def chamfer_to(tree_a: cKDTree, a: np.ndarray, tree_b: cKDTree, b: np.ndarray) -
     return float(tree_b.query(a)[0].mean() + tree_a.query(b)[0].mean())
 
 
+#: the coarse pass ranks the pool on every ``COARSE``-th point of each cloud; the
+#: ``SHORTLIST`` nearest are then measured in full. The ratio printed can only be larger
+#: than the exhaustive search's (when the true nearest misses the shortlist), never smaller
+COARSE = 8
+SHORTLIST = 16
+
+
 @dataclasses.dataclass
 class Cloud:
     source: str
     points: np.ndarray
     tree: cKDTree
     floor: float
+
+    def __post_init__(self):
+        self.coarse = self.points[::COARSE]
+        self.coarse_tree = cKDTree(self.coarse)
 
 
 def clouds_of(hairstyles: list[Hairstyle], n: int) -> list[Cloud]:
@@ -110,9 +121,11 @@ def nearest_ratios(queries: list[Cloud], pool: list[Cloud]) -> list[tuple[float,
     """For each query: its nearest pool cloud's Chamfer over the query's floor, and which."""
     out = []
     for q in queries:
-        d = [chamfer_to(q.tree, q.points, c.tree, c.points) for c in pool]
-        j = int(np.argmin(d))
-        out.append((d[j] / q.floor, pool[j].source))
+        rough = [chamfer_to(q.coarse_tree, q.coarse, c.coarse_tree, c.coarse) for c in pool]
+        near = np.argsort(rough, kind="stable")[:SHORTLIST]
+        d = [chamfer_to(q.tree, q.points, pool[j].tree, pool[j].points) for j in near]
+        j = int(near[int(np.argmin(d))])
+        out.append((min(d) / q.floor, pool[j].source))
     return out
 
 

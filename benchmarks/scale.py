@@ -32,23 +32,18 @@ from pathlib import Path
 import psutil
 import yaml
 
-from benchmarks.common import CACHE, copy_project, corpus, parser, real_copies
+from benchmarks.common import CACHE, REPO, copy_project, corpus, parser, real_copies
 
-#: the data stages, in dvc.yaml's order (synthesize only marks itself skipped here)
-STAGES = (
-    "synthesize",
-    "extract",
-    "merge",
-    "split",
-    "units",
-    "gates",
-    "standardize",
-    "parameterize",
-    "shards",
-    "pointclouds",
-    "stats",
-    "report",
-)
+#: dvc.yaml's stages that train and score the model; every other stage is the data path's
+MODEL_STAGES = ("train", "evaluate")
+
+
+def data_stages(project: Path = REPO) -> list[str]:
+    """The data stages, in dvc.yaml's order (synthesize only marks itself skipped here)."""
+    spec = yaml.safe_load((project / "dvc.yaml").read_text())["stages"]
+    return [stage for stage in spec if stage not in MODEL_STAGES]
+
+
 #: bytes of free disk kept in reserve at every n (the outputs are about 1 MB a hairstyle)
 RESERVE = 5 * 2**30
 
@@ -184,7 +179,7 @@ def measure(n: int, args) -> dict:
         check=True,
     )
     stages = {}
-    for stage in STAGES:
+    for stage in data_stages(project):
         seconds, driver, worker = run(["dvc", "repro", "-s", stage], project)
         stages[stage] = {
             "s_per_hairstyle": seconds / n,
@@ -194,7 +189,7 @@ def measure(n: int, args) -> dict:
         }
         print(f"n={n} {stage}: {seconds:.1f} s, driver {driver:.0f} MiB, worker {worker:.0f} MiB")
     noop_status = run(["dvc", "status"], project)[0]
-    noop_repro = run(["dvc", "repro", *STAGES], project)[0]
+    noop_repro = run(["dvc", "repro", *stages], project)[0]
     loader_s, loader_mib = first_batch(project)
     return {
         "n": n,
@@ -216,7 +211,7 @@ def table(results: list[dict]) -> str:
         + " |"
     )
     lines = [head, "|---" * (len(results) + 1) + "|"]
-    for stage in STAGES:
+    for stage in base["stages"]:
         cells = []
         for r in results:
             s = r["stages"][stage]

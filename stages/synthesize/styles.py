@@ -9,7 +9,8 @@ width). A style here is a mix of such groups laid on a head whose size varies:
   cards standing off the head, waves);
 - ``bangs``: from the crown over the forehead (straight, swept, parted or asymmetric);
 - ``side``: locks in front of the ears;
-- ``tail``: ponytails and twin tails gathered at a tie and hanging from it;
+- ``tail``: ponytails and twin tails gathered at a tie and hanging from it, over a shell
+  slicked to the ties or, for some twin tails, over long hair;
 - ``bun``: cards wrapped round a sphere at the side of the head;
 - ``ahoge``: a card that rises from the crown and arches over.
 
@@ -237,40 +238,50 @@ def bun(rng, head: Head, look: Look, phi: float, theta: float) -> list[CardDesig
     return out
 
 
+def long_shell(
+    rng, head: Head, look: Look, n: int, *, wavy: bool
+) -> tuple[list[CardDesign], float, float]:
+    """Long hair from the crown round the back (straight or wavy, maybe layered): its
+    cards, its length below the hair line at the back and its wave amplitude."""
+    sc = head.scale
+    long_len = rng.uniform(0.3, 1.0 if wavy else 0.6) * sc
+    layered = rng.random() < 0.4
+    wave = rng.uniform(0.01, 0.1) * sc if wavy else 0.0
+    spread = rng.uniform(0.0, 0.6 if wavy else 0.2)
+
+    def length(phi):
+        tier = rng.choice([0.65, 1.0]) if layered else 1.0
+        return long_len * (0.55 + 0.45 * back_weight(phi)) * tier
+
+    cards = shell(
+        rng,
+        head,
+        look,
+        n,
+        phi_from=1.2,
+        phi_to=2 * math.pi - 1.2,
+        length=length,
+        exit_=lambda phi: 1.7 + 0.5 * back_weight(phi),
+        droop=lambda g: g.uniform(0.02, 0.05),
+        fall=lambda g: g.uniform(0.0, 0.05) + spread,
+        curl=lambda g: g.uniform(-0.2, 0.4),
+        wave_amp=wave,
+        wave_freq=lambda g: g.uniform(1.5, 3.5),
+        wave_phase=lambda g: g.uniform(0, 6.28),
+    )
+    return cards, long_len, wave
+
+
 def design_style(rng, style: str, bang_variant: str, scale: float, look: Look) -> list[CardDesign]:
     """The cards of one hairstyle of ``style`` (metres, a character of ``scale``)."""
     sc = scale
     head = Head(HEAD_CENTER * sc, HEAD_RADIUS * sc * rng.uniform(0.93, 1.08), sc)
-    back = 2 * math.pi - 1.2  # the shell's azimuths: from the left ear round the back
     cards: list[CardDesign] = []
     n_shell = int(rng.integers(28, 56))
     if style in ("long_straight", "wavy_long", "hime"):
         wavy = style == "wavy_long"
-        long_len = rng.uniform(0.3, 1.0 if wavy else 0.6) * sc
-        layered = rng.random() < 0.4
-        wave = rng.uniform(0.01, 0.1) * sc if wavy else 0.0
-        spread = rng.uniform(0.0, 0.6 if wavy else 0.2)
-
-        def length(phi, long_len=long_len, layered=layered):
-            tier = rng.choice([0.65, 1.0]) if layered else 1.0
-            return long_len * (0.55 + 0.45 * back_weight(phi)) * tier
-
-        cards += shell(
-            rng,
-            head,
-            look,
-            n_shell,
-            phi_from=1.2,
-            phi_to=back,
-            length=length,
-            exit_=lambda phi: 1.7 + 0.5 * back_weight(phi),
-            droop=lambda g: g.uniform(0.02, 0.05),
-            fall=lambda g: g.uniform(0.0, 0.05) + spread,
-            curl=lambda g: g.uniform(-0.2, 0.4),
-            wave_amp=wave,
-            wave_freq=lambda g: g.uniform(1.5, 3.5),
-            wave_phase=lambda g: g.uniform(0, 6.28),
-        )
+        hair, long_len, wave = long_shell(rng, head, look, n_shell, wavy=wavy)
+        cards += hair
         lock = rng.uniform(0.06, 0.12) * sc if style == "hime" else long_len * rng.uniform(0.6, 1.0)
         # long locks drape forward over the shoulders
         drape = rng.uniform(0.0, 0.6) if style != "hime" else 0.0
@@ -313,18 +324,22 @@ def design_style(rng, style: str, bang_variant: str, scale: float, look: Look) -
             fall=lambda g: g.uniform(0.4, 1.2),
             sweep=lambda g: g.normal(0.0, 0.3),
         )
-    else:  # ponytail, twin_tails: a shell slicked to the ties, then the tails
-        cards += shell(
-            rng,
-            head,
-            look,
-            n_shell,
-            phi_from=1.1,
-            phi_to=2 * math.pi - 1.1,
-            length=lambda phi: rng.uniform(0.005, 0.02) * sc,
-            exit_=lambda phi: rng.uniform(1.5, 2.0),
-            curl=0.0,
-        )
+    else:  # ponytail, twin_tails: the tails over a shell slicked to the ties or long hair
+        if style == "twin_tails" and rng.random() < 0.4:  # half up: long hair below
+            hair, _, _ = long_shell(rng, head, look, n_shell, wavy=rng.random() < 0.5)
+            cards += hair
+        else:
+            cards += shell(
+                rng,
+                head,
+                look,
+                n_shell,
+                phi_from=1.1,
+                phi_to=2 * math.pi - 1.1,
+                length=lambda phi: rng.uniform(0.005, 0.02) * sc,
+                exit_=lambda phi: rng.uniform(1.5, 2.0),
+                curl=0.0,
+            )
         cards += side_locks(rng, head, look, rng.uniform(0.03, 0.2) * sc)
         tail_len = rng.uniform(0.25, 0.8) * sc
         wave = rng.uniform(0.01, 0.05) if rng.random() < 0.5 else 0.0
