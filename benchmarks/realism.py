@@ -100,6 +100,8 @@ class Cloud:
     points: np.ndarray
     tree: cKDTree
     floor: float
+    coarse: np.ndarray = dataclasses.field(init=False)
+    coarse_tree: cKDTree = dataclasses.field(init=False)
 
     def __post_init__(self):
         self.coarse = self.points[::COARSE]
@@ -124,8 +126,8 @@ def nearest_ratios(queries: list[Cloud], pool: list[Cloud]) -> list[tuple[float,
         rough = [chamfer_to(q.coarse_tree, q.coarse, c.coarse_tree, c.coarse) for c in pool]
         near = np.argsort(rough, kind="stable")[:SHORTLIST]
         d = [chamfer_to(q.tree, q.points, pool[j].tree, pool[j].points) for j in near]
-        j = int(near[int(np.argmin(d))])
-        out.append((min(d) / q.floor, pool[j].source))
+        k = int(np.argmin(d))
+        out.append((d[k] / q.floor, pool[near[k]].source))
     return out
 
 

@@ -32,13 +32,13 @@ from pathlib import Path
 import psutil
 import yaml
 
-from benchmarks.common import CACHE, REPO, copy_project, corpus, parser, real_copies
+from benchmarks.common import CACHE, copy_project, corpus, parser, real_copies
 
 #: dvc.yaml's stages that train and score the model; every other stage is the data path's
 MODEL_STAGES = ("train", "evaluate")
 
 
-def data_stages(project: Path = REPO) -> list[str]:
+def data_stages(project: Path) -> list[str]:
     """The data stages, in dvc.yaml's order (synthesize only marks itself skipped here)."""
     spec = yaml.safe_load((project / "dvc.yaml").read_text())["stages"]
     return [stage for stage in spec if stage not in MODEL_STAGES]

@@ -65,7 +65,6 @@ CARD_POINTS = 256
 #: the random baseline's draws per test hairstyle: one draw's median swings with the draws'
 #: seeds alone, the mean of 8 estimates what chance scores
 RANDOM_DRAWS = 8
-METRICS = NAMES
 #: test hairstyles drawn on the contact sheet
 SHEET_ROWS = 6
 
@@ -85,7 +84,7 @@ class EvalConfig:
     prefix_cards: int = 0
     #: the metrics scored (all by default), and whether the card-level variants are: the
     #: EMD's exact assignments cost most of an evaluation's time on a CPU
-    metrics: tuple[str, ...] = METRICS
+    metrics: tuple[str, ...] = NAMES
     card_level: bool = True
 
     @classmethod
