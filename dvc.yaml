@@ -81,6 +81,7 @@ stages:
     - pipeline/dataset/records.py
     - pipeline/formats/provenance.py
     - pipeline/geometry/arrays.py
+    - pipeline/geometry/near.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
@@ -91,8 +92,7 @@ stages:
     - stages/merge.py
     - ${extract.out}
     params:
-    - merge.tolerance
-    - merge.min_face_area
+    - merge.seam_tolerance
     - merge.max_cell_vertices
     outs:
     - ${merge.out}
@@ -121,6 +121,7 @@ stages:
     - pipeline/dataset/records.py
     - pipeline/formats/provenance.py
     - pipeline/geometry/arrays.py
+    - pipeline/geometry/fusion.py
     - pipeline/geometry/rings.py
     - pipeline/run/claims.py
     - pipeline/run/executor.py
@@ -228,8 +229,7 @@ stages:
     - extract.hair_only_extent
     - extract.hair_only_top_z
     - license.require
-    - merge.tolerance
-    - merge.min_face_area
+    - merge.seam_tolerance
     - merge.max_cell_vertices
     - units.min_rings
     - gates.min_recall

@@ -53,8 +53,7 @@ license:
 
 merge:
   out: data/merge
-  tolerance: 1.0e-06
-  min_face_area: 1.0e-14
+  seam_tolerance: 2.0e-06     # file units (glTF: metres); exact copies weld at any value
   max_cell_vertices: 64
 
 split:

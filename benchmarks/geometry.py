@@ -30,7 +30,6 @@ from pipeline.dataset.records import Rejected
 from pipeline.run.io import input_files
 from pipeline.run.params import Params, default_params
 from pipeline.run.runner import SourceFile
-from stages.merge import merge_vertices_pymeshlab
 
 #: the official preprocessing, seconds per real hair-only file (measured beside this project on this machine kind)
 OFFICIAL_S = 0.85
@@ -121,6 +120,22 @@ def baselines(files, p: Params) -> None:
         f"({pml_split / ours_split:.1f}x ours); trimesh {1000 * tri_split:.2f} ms "
         f"({tri_split / ours_split:.1f}x)"
     )
+
+
+def merge_vertices_pymeshlab(
+    vertices: np.ndarray, faces: np.ndarray, *, tolerance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """pymeshlab's weld of close vertices and face clean-up (a baseline and a cross-check)."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=vertices, face_matrix=faces.astype(np.int32)))
+    ms.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(tolerance))
+    ms.meshing_remove_duplicate_faces()
+    ms.meshing_remove_null_faces()
+    ms.meshing_remove_unreferenced_vertices()
+    m = ms.current_mesh()
+    return m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64)
 
 
 def _pymeshlab_split(vertices: np.ndarray, faces: np.ndarray) -> int:

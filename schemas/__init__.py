@@ -13,7 +13,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-SCHEMA_VERSION = "1.2"
+SCHEMA_VERSION = "1.3"
 
 #: schema-metadata keys
 META_SCHEMA_VERSION = b"animehair.schema_version"
@@ -45,6 +45,8 @@ class CardCause(enum.StrEnum):
     IRREGULAR_RING = "irregular_ring"
     BAD_BAND = "bad_band"
     TOO_SHORT = "too_short"
+    #: closed cards stuck together at shared edges, one open component (schema 1.3)
+    FUSED = "fused"
 
 
 #: index order of the causes in the per-card cause codes (0 = valid)
@@ -134,6 +136,8 @@ HAIR_MESH_SCHEMA = _schema(
         *IDENTITY_FIELDS,
         pa.field("vertices", _f64_list, nullable=False),  # (n, 3) flattened
         pa.field("faces", _i32_list, nullable=False),  # (m, 3) flattened
+        # vertices of each run that shares one node transform; empty: one (schema 1.3)
+        pa.field("transform_runs", _i32_list, nullable=False),
         *STAT_FIELDS,
     ],
 )

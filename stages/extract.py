@@ -112,7 +112,12 @@ def _transform(points: np.ndarray, m: np.ndarray) -> np.ndarray:
         # identity gives each coordinate back exactly (x * 1 + y * 0 + z * 0; a -0.0 that
         # it may turn into +0.0 becomes +0.0 by any shift but -0.0), so one pass, not two
         return points + shift
-    return points @ m[:3, :3].T + shift
+    # one coordinate at a time, by ufuncs: equal points give equal bits (a matrix
+    # product's kernel may round rows differently), so the seam copies of a file stay
+    # exact copies for the weld
+    x, y, z = np.ascontiguousarray(points.T)
+    r = m[:3, :3]
+    return np.stack([x * r[i, 0] + y * r[i, 1] + z * r[i, 2] + shift[i] for i in range(3)], axis=1)
 
 
 def _positions_bounds(doc: Document, prim: _Prim) -> np.ndarray | None:
@@ -131,9 +136,10 @@ def _positions_bounds(doc: Document, prim: _Prim) -> np.ndarray | None:
 
 def _decode_hair(
     doc: Document, prims: list[_Prim], caps: ExtractParams
-) -> tuple[np.ndarray, np.ndarray]:
-    """Hair positions and triangles of the primitives; the declared counts are checked
-    against the caps before anything is read."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hair positions and triangles of the primitives, and the vertices of each run of
+    primitives that share a node transform; the declared counts are checked against the
+    caps before anything is read."""
     counts, n_index = [], 0
     for p in prims:
         if p.spec.get("mode", MODE_TRIANGLES) != MODE_TRIANGLES:
@@ -186,7 +192,13 @@ def _decode_hair(
         verts.append(_transform(pos.astype(np.float64), p.world))
         faces.append(idx.reshape(-1, 3) + offset)
         offset += n
-    return np.concatenate(verts), np.concatenate(faces)
+    # a new run wherever the transform changes (the seam copies of one run are exact)
+    change = [
+        i for i in range(1, len(prims)) if not np.array_equal(prims[i].world, prims[i - 1].world)
+    ]
+    bounds = np.cumsum([0, *counts])[[0, *change, len(prims)]]
+    runs = np.diff(bounds) if change else np.zeros(0, dtype=np.int64)
+    return np.concatenate(verts), np.concatenate(faces), runs.astype(np.int64)
 
 
 def _faces_minus_z(doc: Document, worlds: dict[int, np.ndarray]) -> bool:
@@ -229,7 +241,7 @@ def extract_document(
     hair = [q for q in prims if _is_hair(q, include, exclude)]
     if not hair:
         raise GltfError(Reason.NO_HAIR, f"no primitive's material or node matches {p.include!r}")
-    vertices, faces = _decode_hair(doc, hair, p)
+    vertices, faces, runs = _decode_hair(doc, hair, p)
 
     rest = [q for q in prims if q not in hair]
     others = [c for q in rest if (c := _positions_bounds(doc, q)) is not None]
@@ -273,7 +285,7 @@ def extract_document(
         hairstyle_id(sha256), source, sha256, rot @ center, scale, source_kind.value, prov
     )
     stats = empty_stats()
-    return HairMesh(ident, normalized, faces.astype(np.int64, copy=False), stats)
+    return HairMesh(ident, normalized, faces.astype(np.int64, copy=False), stats, runs)
 
 
 def extract_file(

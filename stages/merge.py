@@ -1,20 +1,33 @@
-"""Merge: weld vertices closer than a tolerance, drop degenerate and duplicate faces.
+"""Merge: weld the copies of a vertex that UV seams split, drop degenerate and repeated faces.
 
-The tolerance is ``merge.tolerance`` times the hair's largest extent.
+The rule, from the real VRoid files (``../shared/real-vroid``): the copies a UV seam
+makes are bit-identical float32 positions in the file, while distinct points of two
+cards that touch (cap against cap, a tip against a small fragment) lie 1e-9 to 3e-7 m
+apart, and distinct points inside one card as close as 2e-7 m. No distance separates
+the two, so the weld is not by distance:
 
-glTF exports split vertices along UV seams, so cards are not watertight until the
-copies are welded. Clusters are the connected components of the "closer than the
-tolerance" graph, so the result does not depend on where a grid cell boundary falls;
-each cluster keeps the position of its first vertex.
+1. exact copies are welded: positions equal in every bit (extract moves a node's points
+   by ufuncs, so copies stay copies in any frame; -0.0 counts as 0.0);
+2. a seam whose two sides lie in nodes of different transforms (float noise apart) is
+   stitched where it is still open: a boundary edge (one face) of one transform's
+   vertices is welded onto the one boundary edge of another's that runs back along it,
+   both ends within ``merge.seam_tolerance`` (file units: metres in glTF). Within one
+   transform distinct bits are distinct points, and a closed card has no boundary
+   edge, so nothing is ever welded onto it, however close another card comes.
+
+Faces are dropped only when the weld makes them index-degenerate or a repeat of the same
+three vertices: a face of tiny area between two distinct points at a card's tip is part
+of the tube, and dropping it would open the tube.
 
 Bounded work whatever the file holds:
-- exact copies (the UV seams) are collapsed first by one hash and one sort;
-- near pairs are then looked for among the distinct points only: a sort-and-sweep along
-  one axis, which after the collapse ends in a pass or two on real meshes, at most
-  ``MAX_SWEEP`` passes; beyond that, on a grid of cells one tolerance wide (a pair within
-  the tolerance lies in the same or a neighbouring cell);
+- exact copies collapse by one hash and one sort;
+- near pairs are looked for among the distinct points only: a sort-and-sweep along one
+  axis, at most ``MAX_SWEEP`` passes; beyond that, on a grid of cells one tolerance wide
+  (a pair within the tolerance lies in the same or a neighbouring cell);
 - a cell holding more than ``max_cell_vertices`` distinct points is a pile no real mesh
-  has (it would make the pair search quadratic): the file is rejected, not searched.
+  has (it would make the pair search quadratic): the file is rejected, not searched;
+- a stitch weighs at most ``MAX_STITCH_FAN``**2 edge pairs per near pair; a file of one
+  transform does no pair search at all.
 """
 
 from __future__ import annotations
@@ -25,54 +38,24 @@ import schemas
 from pipeline.dataset import records as rec
 from pipeline.dataset.records import HairMesh, Rejected, with_stats
 from pipeline.geometry.arrays import (
-    cross_columns,
     least_in_component,
-    number_by_least,
     rank_by_first,
     run_ids,
     run_starts,
     sort_by_key,
 )
+from pipeline.geometry.near import HASH_MIX, DensePile, near_pairs
 from pipeline.run.params import MergeParams
 from pipeline.run.runner import StageSpec, run_stage
 from schemas import Reason
 
 STAGE = "merge"
 
-#: odd 64-bit multipliers mixing the three coordinates' bits into one hash
-_MIX = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], dtype=np.uint64)
-#: the 13 neighbour offsets of a cell that come "after" it, plus the cell itself: every
-#: unordered pair of neighbouring cells is visited once
-_HALF_NEIGHBOURS = np.array(
-    [(0, 0, 0)]
-    + [
-        (i, j, k)
-        for i in (-1, 0, 1)
-        for j in (-1, 0, 1)
-        for k in (-1, 0, 1)
-        if (i, j, k) > (0, 0, 0)
-    ],
-    dtype=np.int64,
-)
-
-
-def _cell_hash(cell: np.ndarray) -> np.ndarray:
-    """(n, 3) int64 cell coordinates -> (n,) uint64 hashes."""
-    return (cell.view(np.uint64) * _MIX).sum(axis=1)
-
-
-#: projection axis of the sweep (no grid or mesh plane aligns with it)
-SWEEP_AXIS = np.array([0.5773, 0.6109, 0.5420]) / np.linalg.norm([0.5773, 0.6109, 0.5420])
-#: sweep passes before the grid takes over (each pass is one vectorized comparison)
-MAX_SWEEP = 8
-
+#: boundary edges at one vertex beyond which it is not stitched (a seam vertex has two)
+MAX_STITCH_FAN = 8
 
 #: bits of the vertex hash kept for the sort (the rest of an int64 holds the index)
 HASH_BITS = 40
-
-
-class DensePile(ValueError):
-    """More distinct vertices within one tolerance cell than any real mesh has."""
 
 
 def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,9 +69,13 @@ def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = len(vertices)
     if n == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    # the coordinates' bits, one contiguous column each (row-wise work on (n, 3) is slow)
-    x, y, z = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T).view(np.uint64)
-    h = x * _MIX[0] + y * _MIX[1] + z * _MIX[2]  # wraps modulo 2^64: a hash of the 24 bytes
+    # the coordinates' bits, one contiguous column each (row-wise work on (n, 3) is slow);
+    # adding 0.0 turns -0.0 into 0.0 and changes no other value
+    cols = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T) + 0.0
+    x, y, z = cols.view(np.uint64)
+    h = (
+        x * HASH_MIX[0] + y * HASH_MIX[1] + z * HASH_MIX[2]
+    )  # wraps modulo 2^64: a hash of the 24 bytes
     # the hash's top bits, small enough to sort packed with the index (sort_by_key): equal
     # vertices end up in one run, led by their least index
     order, _ = sort_by_key((h >> np.uint64(64 - HASH_BITS)).astype(np.int64))
@@ -107,122 +94,98 @@ def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(is_head), group
 
 
-def _sweep_pairs(points: np.ndarray, tolerance: float) -> np.ndarray | None:
-    """Pairs by sort-and-sweep along ``SWEEP_AXIS``, or None after ``MAX_SWEEP`` passes.
-
-    Points closer than the tolerance are closer along any axis, so comparing each point
-    with the next ones in projection order while the projections are within the
-    tolerance misses no pair.
-    """
-    proj = points @ SWEEP_AXIS
-    order = np.argsort(proj)  # ties in any order: the pairs found are the same set
-    ps = proj[order]
-    found = []
-    for k in range(1, len(points)):
-        cand = np.nonzero(ps[k:] - ps[:-k] <= tolerance)[0]
-        if len(cand) == 0:
-            break
-        if k > MAX_SWEEP:
-            return None
-        # only the candidates' points are read (a few per pass), not all of them in order
-        d = points[order[cand + k]] - points[order[cand]]
-        near = cand[(d * d).sum(axis=1) <= tolerance * tolerance]
-        found.append(np.stack([order[near], order[near + k]], axis=1))
-    return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
+def _edge_keys(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """One int64 key per undirected edge a - b over ``n`` vertices."""
+    return np.minimum(a, b) * n + np.maximum(a, b)
 
 
-def near_pairs(points: np.ndarray, tolerance: float, *, max_cell_vertices: int) -> np.ndarray:
-    """All pairs of points at most ``tolerance`` apart, (k, 2) int64.
+def seam_pairs(
+    points: np.ndarray,
+    faces: np.ndarray,
+    part: np.ndarray,
+    tolerance: float,
+    *,
+    max_cell_vertices: int = 64,
+) -> np.ndarray:
+    """Vertex pairs that stitch open seams: (k, 2) int64, each pair to be welded.
+
+    A boundary half-edge a -> b (its edge in one face) is stitched onto the boundary
+    half-edge c -> d that runs back along it: b and c of different parts and within
+    ``tolerance``, a and d equal or so, the two faces winding the same way round the
+    seam. Each half-edge takes the candidate whose ends lie nearest; a stitch is a
+    mutual choice.
+
+    Parameters
+    ----------
+    points : (n, 3) float64, distinct
+    faces : (m, 3) int64, without index-degenerate faces
+    part : (n,) int64, the node transform each point comes from
 
     Raises
     ------
     DensePile
-        When a cell one tolerance wide holds more than ``max_cell_vertices`` points.
-    """
-    n = len(points)
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    swept = _sweep_pairs(points, tolerance)
-    if swept is not None:
-        return swept
-    cell = np.floor(points / tolerance).astype(np.int64)
-    # cells are named by a 64-bit hash of their integer coordinates: any extent, any
-    # tolerance; two cells sharing a hash only add candidates the distance test drops
-    key = _cell_hash(cell)
-    order = np.argsort(key)
-    sorted_key = key[order]
-    start = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
-    cells, count = sorted_key[start], np.diff(np.r_[start, n])
-    if count.max() > max_cell_vertices:
-        raise DensePile(
-            f"{int(count.max())} distinct vertices within {tolerance:g} of each other "
-            f"(more than {max_cell_vertices}: a pile, not a mesh)"
-        )
-    cell_xyz = cell[order[start]]  # integer coordinates of each occupied cell
-    found = []
-    for off in _HALF_NEIGHBOURS:
-        target = _cell_hash(cell_xyz + off)
-        j = np.searchsorted(cells, target)
-        hit = np.nonzero((j < len(cells)) & (cells[np.minimum(j, len(cells) - 1)] == target))[0]
-        if len(hit) == 0:
-            continue
-        a_start, a_n = start[hit], count[hit]
-        b_start, b_n = start[j[hit]], count[j[hit]]
-        # every (a, b) member pair of each matched cell pair, without a loop per cell
-        per = a_n * b_n
-        pair_cell = np.repeat(np.arange(len(hit)), per)
-        local = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per)
-        ia = order[a_start[pair_cell] + local // b_n[pair_cell]]
-        ib = order[b_start[pair_cell] + local % b_n[pair_cell]]
-        keep = ia < ib if not off.any() else np.ones(len(ia), dtype=bool)
-        d = points[ia[keep]] - points[ib[keep]]
-        near = (d * d).sum(axis=1) <= tolerance * tolerance
-        found.append(np.stack([ia[keep][near], ib[keep][near]], axis=1))
-    return np.concatenate(found) if found else np.zeros((0, 2), dtype=np.int64)
-
-
-def cluster_vertices(
-    vertices: np.ndarray, tolerance: float, *, max_cell_vertices: int = 64
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Label of each vertex's cluster, labels ordered by each cluster's first vertex.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64
-    tolerance : float
-        Vertices at most this far apart share a cluster (transitively).
-    max_cell_vertices : int
         See :func:`near_pairs`.
-
-    Returns
-    -------
-    labels : (n,) int64
-    first : (k,) int64, index of each cluster's first vertex (increasing)
-    points : (k, 3) float64, ``vertices[first]``
     """
-    n = len(vertices)
-    if n == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), vertices[:0]
-    first, group = exact_groups(vertices)
-    distinct = vertices[first]
-    pairs = near_pairs(distinct, tolerance, max_cell_vertices=max_cell_vertices)
-    if len(pairs) == 0:
-        return group, first, distinct  # already numbered by first occurrence
-    # clusters among the few points that have a near pair (a graph on all points would
-    # cost as much again as the rest of the weld); every other point is its own cluster
-    head = np.arange(len(distinct))
-    involved, pair_ids = np.unique(pairs, return_inverse=True)
-    pair_ids = pair_ids.reshape(-1, 2)
-    # a cluster's least point names it
-    head[involved] = involved[least_in_component(pair_ids[:, 0], pair_ids[:, 1], len(involved))]
-    # the points are numbered by first occurrence, so a cluster first occurs where its
-    # least point does: the clusters in the order of their names
-    cluster, is_head = number_by_least(head)
-    return cluster[group], first[is_head], distinct[is_head]
+    none = np.zeros((0, 2), dtype=np.int64)
+    if tolerance <= 0 or len(faces) == 0:
+        return none
+    near = near_pairs(points, tolerance, max_cell_vertices=max_cell_vertices)
+    near = near[part[near[:, 0]] != part[near[:, 1]]]
+    if len(near) == 0:
+        return none
+    n = len(points)
+    involved = np.zeros(n, dtype=bool)
+    involved[near.ravel()] = True
+    # every face round a near vertex (so its edge counts and boundary degrees are whole)
+    fsel = faces[involved[faces].any(axis=1)]
+    f0, f1, f2 = np.ascontiguousarray(fsel.T)
+    src, dst = np.concatenate([f0, f1, f2]), np.concatenate([f1, f2, f0])
+    _, edge, uses = np.unique(_edge_keys(src, dst, n), return_inverse=True, return_counts=True)
+    boundary = uses[edge.ravel()] == 1
+    bs, bd = src[boundary], dst[boundary]
+    # half-edges grouped by the vertex they end at / start at
+    by_end, by_start = np.argsort(bd, kind="stable"), np.argsort(bs, kind="stable")
+    in_deg, out_deg = np.bincount(bd, minlength=n), np.bincount(bs, minlength=n)
+    end0, start0 = np.cumsum(in_deg) - in_deg, np.cumsum(out_deg) - out_deg
+    # ordered near pairs (b, c), both ways round, and every half-edge into b with every
+    # one out of c (a vertex on more than MAX_STITCH_FAN boundary edges is left open)
+    b, c = np.concatenate([near[:, 0], near[:, 1]]), np.concatenate([near[:, 1], near[:, 0]])
+    ok = (in_deg[b] <= MAX_STITCH_FAN) & (out_deg[c] <= MAX_STITCH_FAN)
+    b, c = b[ok], c[ok]
+    per = in_deg[b] * out_deg[c]
+    pair_of = np.repeat(np.arange(len(b)), per)
+    k = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per)
+    h1 = by_end[end0[b[pair_of]] + k // out_deg[c[pair_of]]]
+    h2 = by_start[start0[c[pair_of]] + k % out_deg[c[pair_of]]]
+    a, d = bs[h1], bd[h2]
+    near_keys = np.sort(_edge_keys(near[:, 0], near[:, 1], n))
+    ad = _edge_keys(a, d, n)
+    j = np.minimum(np.searchsorted(near_keys, ad), len(near_keys) - 1)
+    match = ((a == d) | (near_keys[j] == ad)) & (h1 != h2)
+    h1, h2 = h1[match], h2[match]
+    if len(h1) == 0:
+        return none
+    # each half-edge takes its nearest candidate; a stitch is a mutual choice
+    gap = ((points[bd[h1]] - points[bs[h2]]) ** 2).sum(1) + (
+        (points[bs[h1]] - points[bd[h2]]) ** 2
+    ).sum(1)
+    h = len(bs)
+    both_h, both_o = np.concatenate([h1, h2]), np.concatenate([h2, h1])
+    both_gap = np.concatenate([gap, gap])
+    order = np.lexsort((both_o, both_gap, both_h))  # by half-edge, then gap, then partner
+    first = order[np.r_[True, both_h[order][1:] != both_h[order][:-1]]]
+    best = np.full(h, -1, dtype=np.int64)
+    best[both_h[first]] = both_o[first]
+    lo = np.flatnonzero(best >= 0)
+    lo = lo[(best[best[lo]] == lo) & (lo < best[lo])]
+    hi = best[lo]
+    # lo runs x -> y, hi runs back y' -> x': weld x with x', y with y'
+    welds = np.concatenate([np.stack([bs[lo], bd[hi]], axis=1), np.stack([bd[lo], bs[hi]], axis=1)])
+    return welds[welds[:, 0] != welds[:, 1]]
 
 
-def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> np.ndarray:
-    """Faces without repeated indices, without zero area, each vertex set once.
+def clean_faces(faces: np.ndarray) -> np.ndarray:
+    """Faces without repeated indices, each vertex set once (its first face).
 
     Returns
     -------
@@ -231,16 +194,9 @@ def clean_faces(vertices: np.ndarray, faces: np.ndarray, *, min_area: float) -> 
     f = np.asarray(faces, dtype=np.int64)
     if len(f) == 0:
         return f.reshape(0, 3)
-    # one contiguous array per corner and per coordinate: numpy's row-wise gathers and
-    # reductions on (m, 3) arrays are several times slower than 1-D ones
+    # one contiguous array per corner: numpy's row-wise work on (m, 3) arrays is slow
     f0, f1, f2 = np.ascontiguousarray(f.T)
-    vx, vy, vz = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
-    u = (vx[f1] - vx[f0], vy[f1] - vy[f0], vz[f1] - vz[f0])
-    w = (vx[f2] - vx[f0], vy[f2] - vy[f0], vz[f2] - vz[f0])
-    cx, cy, cz = cross_columns(u, w)
-    area2 = cx * cx + cy * cy + cz * cz  # squared doubled area
-    ok = (f0 != f1) & (f1 != f2) & (f0 != f2) & (area2 > (2.0 * min_area) ** 2) & (area2 > 0)
-    idx = np.flatnonzero(ok)
+    idx = np.flatnonzero((f0 != f1) & (f1 != f2) & (f0 != f2))
     if len(idx) == 0:
         return f[:0]
     g0, g1, g2 = f0[idx], f1[idx], f2[idx]
@@ -265,15 +221,25 @@ def merge_vertices(
     vertices: np.ndarray,
     faces: np.ndarray,
     *,
-    tolerance: float,
-    min_area: float = 0.0,
+    transform_runs: np.ndarray | None = None,
+    seam_tolerance: float = 0.0,
     max_cell_vertices: int = 64,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Weld near vertices, clean faces and drop vertices no face uses.
+    """Weld exact copies, stitch open seams, clean faces and drop vertices no face uses.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    transform_runs : (k,) int64 or None
+        Vertices of each run of one node transform (:class:`HairMesh`); None or fewer
+        than two runs: one transform, exact copies only.
+    seam_tolerance : float
+        In the units of ``vertices``.
 
     Returns
     -------
-    vertices : (n', 3) float64
+    vertices : (n', 3) float64, each kept vertex at its first copy's position
     faces : (m', 3) int64
 
     Raises
@@ -281,44 +247,36 @@ def merge_vertices(
     DensePile
         See :func:`near_pairs`.
     """
-    labels, first, merged = cluster_vertices(
-        vertices, tolerance, max_cell_vertices=max_cell_vertices
-    )
-    n_clusters = len(first)
-    f = clean_faces(merged, labels[faces], min_area=min_area)
-    used = np.zeros(n_clusters, dtype=bool)
+    first, group = exact_groups(vertices)
+    points = vertices[first]
+    f = clean_faces(group[faces])
+    if transform_runs is not None and len(transform_runs) > 1:
+        part = np.repeat(np.arange(len(transform_runs)), transform_runs)[first]
+        welds = seam_pairs(points, f, part, seam_tolerance, max_cell_vertices=max_cell_vertices)
+    else:
+        welds = np.zeros((0, 2), dtype=np.int64)
+    if len(welds):
+        # each stitched cluster takes its least point (the first to occur)
+        involved, ids = np.unique(welds, return_inverse=True)
+        ids = ids.reshape(-1, 2)
+        head = np.arange(len(points))
+        head[involved] = involved[least_in_component(ids[:, 0], ids[:, 1], len(involved))]
+        f = clean_faces(head[f])
+    used = np.zeros(len(points), dtype=bool)
     used[f.ravel()] = True
     remap = np.cumsum(used) - 1
-    return merged[used], remap[f]
-
-
-def merge_vertices_pymeshlab(
-    vertices: np.ndarray, faces: np.ndarray, *, tolerance: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The same with pymeshlab (kept for the benchmark and as a cross-check)."""
-    import pymeshlab
-
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=vertices, face_matrix=faces.astype(np.int32)))
-    ms.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(tolerance))
-    ms.meshing_remove_duplicate_faces()
-    ms.meshing_remove_null_faces()
-    ms.meshing_remove_unreferenced_vertices()
-    m = ms.current_mesh()
-    return m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64)
+    return points[used], remap[f]
 
 
 def merge_mesh(mesh: HairMesh, p: MergeParams) -> HairMesh | Rejected:
-    # the tolerance is a fraction of the hair's own extent, whichever frame holds it:
-    # two cards of real hair may come within a few micrometres of each other
-    v = mesh.vertices
-    extent = float((v.max(0) - v.min(0)).max()) if len(v) else 0.0
+    # the seam tolerance is in the file's units: normalized = (file - centre) * scale, so
+    # the weld is the same whichever frame the hair was given
     try:
         verts, faces = merge_vertices(
             mesh.vertices,
             mesh.faces,
-            tolerance=p.tolerance * (extent if extent > 0 else 1.0),
-            min_area=p.min_face_area,
+            transform_runs=mesh.transform_runs,
+            seam_tolerance=p.seam_tolerance * mesh.ident.norm_scale,
             max_cell_vertices=p.max_cell_vertices,
         )
     except DensePile as exc:

@@ -54,10 +54,15 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     # face f's out-edges are its half-edges f, f + m, f + 2m: row f of the CSR; half-edge
     # h's face h % m read from a table (a gather, where % divides)
     face_of = np.tile(np.arange(m, dtype=np.int32), 3)
-    out_faces = face_of[partner].reshape(3, m).T.ravel()
-    graph = sp.csr_matrix(
-        (np.ones(3 * m), out_faces, np.arange(0, 3 * m + 1, 3, dtype=np.int32)), shape=(m, m)
-    )
+    o0, o1, o2 = face_of[partner].reshape(3, m)
+    # two faces on the same three vertices share two or three edges: a repeated entry in
+    # a row, and scipy's strong-component walk (1.17) never ends on a repeated entry:
+    # each row keeps its distinct targets only
+    keep = np.stack([np.ones(m, dtype=bool), o1 != o0, (o2 != o0) & (o2 != o1)], axis=1)
+    out_faces = np.stack([o0, o1, o2], axis=1)[keep]
+    indptr = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(keep.sum(axis=1), out=indptr[1:])
+    graph = sp.csr_matrix((np.ones(len(out_faces)), out_faces, indptr), shape=(m, m))
     # every out-edge lies on a directed cycle (a run's half-edges are joined in a ring),
     # so the strong components are the components, without the transpose that an
     # undirected walk builds first

@@ -98,18 +98,32 @@ def test_real_input_dir_skips_synthesis(project, real_vroid):
         project / "data" / "shards" / "report.parquet", schemas.REPORT_SCHEMA
     ).to_pylist()
     got = {r["source"]: (r["status"], r["reason"]) for r in rows}
+    # every file of the folder: low recall is open strips (or, in AvatarSample_A, flat
+    # strips beside its 33 cards), never cards lost to the weld
     assert got == {
-        "hair_Vita.vrm": ("accepted", None),
-        "hair_Sendagaya_Shino.vrm": ("rejected", "low_recall"),
-        "hair_HairSample_Male.vrm": ("rejected", "low_recall"),
+        "hair_AvatarSample_A.vrm": ("rejected", "low_recall"),
         "hair_AvatarSample_C.vrm": ("rejected", "low_recall"),
-        # hair alone, framed by its metres: accepted or rejected for its cards
+        "hair_HairSample_Male.vrm": ("rejected", "low_recall"),
+        "hair_Sakurada_Fumiriya.vrm": ("accepted", None),
+        "hair_Sendagaya_Shibu_Darkness.vrm": ("accepted", None),
+        "hair_Sendagaya_Shino.vrm": ("rejected", "low_recall"),
+        "hair_Vita.vrm": ("accepted", None),
+        "hair_Vivi.vrm": ("rejected", "low_recall"),
+        "unity/alex1151212_avatarsample_a.glb": ("rejected", "low_recall"),
+        "unity/annie0329_staff2.glb": ("rejected", "low_recall"),
+        "unity/annie0329_vivi.glb": ("rejected", "low_recall"),
         "unity/bedreams_boy.glb": ("accepted", None),
         "unity/dorislin_cici.glb": ("rejected", "low_recall"),
+        "unity/frankchen0703_main.glb": ("accepted", None),
         "unity/kalinkonta.glb": ("accepted", None),
+        "unity/minz71_n.glb": ("accepted", None),
+        "unity/muying_fumi_me.glb": ("accepted", None),
         "unity/nao_light.glb": ("accepted", None),
         "unity/soulcat_gusha.glb": ("rejected", "low_recall"),
         "unity/vita_vroid_0_11.glb": ("accepted", None),
         "unity/vivetta.glb": ("accepted", None),
-        "unity/ygdelta_mymodel.glb": ("rejected", "low_recall"),
+        "unity/winnie430_winnie.glb": ("accepted", None),
+        "unity/xingyi1019_123.glb": ("accepted", None),
+        "unity/yeh_chun_yu_chunyu.glb": ("accepted", None),
+        "unity/ygdelta_mymodel.glb": ("accepted", None),
     }

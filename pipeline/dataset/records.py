@@ -58,6 +58,9 @@ class HairMesh:
     vertices: np.ndarray  # (n, 3) float64
     faces: np.ndarray  # (m, 3) int64
     stats: dict = field(default_factory=empty_stats)
+    #: (k,) int64, vertices of each run of primitives that share one node transform, in
+    #: vertex order; empty: one transform for all (the weld's own output)
+    transform_runs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -241,6 +244,7 @@ def hair_meshes_to_table(rows: Sequence[HairMesh]) -> pa.Table:
     cols = _identity_columns([r.ident for r in rows], s)
     cols["vertices"] = list_array([r.vertices for r in rows], pa.float64())
     cols["faces"] = list_array([r.faces for r in rows], pa.int32())
+    cols["transform_runs"] = list_array([r.transform_runs for r in rows], pa.int32())
     cols.update(_stats_columns(rows, s))
     return _table(cols, s)
 
@@ -248,12 +252,14 @@ def hair_meshes_to_table(rows: Sequence[HairMesh]) -> pa.Table:
 def hair_meshes_from_table(table: pa.Table) -> list[HairMesh]:
     verts = _column_lists(table, "vertices")
     faces = _column_lists(table, "faces")
+    runs = _column_lists(table, "transform_runs")
     return [
         HairMesh(
             ident,
             verts[i].reshape(-1, 3).astype(np.float64),
             faces[i].reshape(-1, 3).astype(np.int64),
             stats,
+            runs[i].astype(np.int64),
         )
         for i, (ident, stats) in enumerate(
             zip(_read_identities(table), _read_stats(table), strict=True)

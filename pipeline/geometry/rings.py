@@ -5,7 +5,8 @@ multi-source breadth-first search (the sources of every component at once), and
 ``bincount`` / ``np.unique`` bookkeeping per component. No loop per vertex or card.
 
 A card is valid iff:
-- it is watertight (else ``open``);
+- it is watertight (else ``open``, or ``fused`` when it is closed pieces stuck together
+  at shared edges: :mod:`pipeline.geometry.fusion`);
 - it has an interior (degree 6) vertex (else ``too_short``: one or two rings);
 - it has exactly two end regions, vertices of degree != 6 grouped by adjacency, and
   each is a flat end ring (k vertices) or an apex plus its ring (k + 1) that the walk
@@ -23,6 +24,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order
 
 from pipeline.geometry.arrays import first_indices, least_in_component, number_by_least, sort_by_key
+from pipeline.geometry.fusion import fused_components
 from schemas import CARD_CAUSES, CardCause
 
 #: degree of a vertex inside a tube of repeating units
@@ -139,6 +141,7 @@ def analyze_cards(
     n, c = len(vertices), len(watertight)
     cause = np.zeros(c, dtype=np.int64)
     cause[~watertight] = CAUSE_CODE[CardCause.OPEN]
+    cause[fused_components(faces, face_component, ~watertight)] = CAUSE_CODE[CardCause.FUSED]
     vcomp = np.zeros(n, dtype=np.int64)
     vcomp[np.asarray(faces).ravel()] = np.repeat(face_component, 3)
     if n == 0 or c == 0:

@@ -115,12 +115,10 @@ class LicenseParams:
 @dataclass(frozen=True)
 class MergeParams:
     out: str
-    #: merge distance as a fraction of the hair's largest extent
-    tolerance: float
-    #: faces of smaller area (normalized units^2) are degenerate
-    min_face_area: float
+    #: open seams whose two sides lie this close are stitched (the file's units: metres
+    #: in glTF); exact copies are welded at any value
+    seam_tolerance: float
     #: distinct vertices allowed within one tolerance cell; more is a pile, rejected
-    #: (real VRoid hair has at most a few: bits that differ after the node transform)
     max_cell_vertices: int
 
 

@@ -135,5 +135,12 @@ def test_real_vroid_hairstyles_pass_every_rule_unchanged(real_vroid):
         apply_chain(SourceFile(real_vroid / f, f), chain(), params) for f in input_files(real_vroid)
     ]
     truths = [r for r in records if not isinstance(r, Rejected)]
+    # the length normalization ends a card at hard_stop points by design: cards longer
+    # than that (the twin tails of annie0329_vivi, 139-151 points) cannot come out whole
+    # (docs/experiments.md); every other hairstyle must pass unchanged
+    limit = SampleConfig().hard_stop
+    too_long = sorted(h.ident.source for h in truths if h.card_length.max() > limit)
+    assert too_long == ["unity/annie0329_vivi.glb"], too_long
+    truths = [h for h in truths if h.ident.source not in too_long]
     assert len(truths) >= 3
     assert assert_unchanged_by_every_rule(truths, [h.points for h in truths]) > 2_000

@@ -102,7 +102,7 @@ def test_round_trip_points_mesh_points():
     w = rng.uniform(0.01, 0.03, len(pts))
     t = rng.uniform(0.003, 0.008, len(pts))
     mesh = build_mesh(pts, w, t, lengths)
-    v, f = merge_vertices(mesh.vertices, mesh.faces, tolerance=1e-9)
+    v, f = merge_vertices(mesh.vertices, mesh.faces)
     from pipeline.dataset.records import HairMesh, Identity
 
     ident = Identity("h0", "x", "0" * 64, np.zeros(3), 1.0, "hair")

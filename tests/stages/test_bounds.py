@@ -45,14 +45,16 @@ def _hair_doc(w, n_nodes=1, extra_nodes=None):
 
 
 def test_a_pile_of_distinct_vertices_is_rejected_not_searched():
-    """50,000 distinct vertices within 1e-7 of a point of a hairstyle of extent 0.4:
-    every pair would be 1.25e9 pairs."""
+    """50,000 distinct vertices within 1e-7 of a point, over two node transforms: every
+    pair would be 1.25e9 pairs."""
     rng = np.random.default_rng(0)
     pile = 0.1 + rng.uniform(-5e-8, 5e-8, size=(50_001, 3))
     faces = np.arange(len(pile) - len(pile) % 3).reshape(-1, 3)
     pile = np.vstack([pile, [[-0.2, 0.1, 0.1], [0.2, 0.1, 0.1]]])  # the rest of the hair
+    # two node transforms, so that the seam stitch looks for near pairs
+    runs = np.array([len(pile) // 2, len(pile) - len(pile) // 2])
     tracemalloc.start()
-    out = merge_mesh(HairMesh(IDENT, pile, faces), P.merge)
+    out = merge_mesh(HairMesh(IDENT, pile, faces, transform_runs=runs), P.merge)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert isinstance(out, Rejected) and out.reason == "invalid_geometry"

@@ -345,16 +345,25 @@ def test_gltf_json_that_does_not_parse_is_unreadable(tmp_path):
         assert err.value.reason == "unreadable"
 
 
-def test_translation_fast_path_equals_the_matrix_product_bit_for_bit():
-    """A translation-only node's points are shifted, not multiplied by the identity: the
-    same bits, signed zeros included, for every shift (a -0.0 shift takes the product)."""
+def test_node_transforms_keep_equal_points_equal_bit_for_bit():
+    """A node's points are moved one coordinate at a time: equal points come out with
+    equal bits wherever they lie in the array (the weld welds exact copies), the values
+    are the matrix product's, and a translation-only node gives the shifted bits."""
     rng = np.random.default_rng(3)
     points = rng.normal(size=(500, 3))
     points[rng.random((500, 3)) < 0.2] = 0.0
-    points[rng.random((500, 3)) < 0.2] = -0.0
-    for shift in ([0.0, 0.0, 0.0], [0.0, -1.25, 0.0], [3.5, 2.0, -0.0], [-0.0, -0.0, -0.0]):
+    copies = np.vstack([points, points[::-1], points[7:8].repeat(33, axis=0)])
+    angle = 0.7
+    rot = np.eye(4)
+    rot[:3, :3] = [[np.cos(angle), 0, np.sin(angle)], [0, 1, 0], [-np.sin(angle), 0, np.cos(angle)]]
+    rot[:3, 3] = [0.1, 1.3, -0.02]
+    got = _transform(copies, rot)
+    n = len(points)
+    bits = got.view(np.uint64)
+    assert np.array_equal(bits[:n], bits[n : 2 * n][::-1])
+    assert (bits[2 * n :] == bits[7]).all()
+    np.testing.assert_allclose(got, copies @ rot[:3, :3].T + rot[:3, 3], rtol=0, atol=1e-15)
+    for shift in ([0.0, 0.0, 0.0], [0.0, -1.25, 0.0], [3.5, 2.0, -0.0]):
         m = np.eye(4)
         m[:3, 3] = shift
-        product = points @ m[:3, :3].T + m[:3, 3]
-        got = _transform(points, m)
-        assert np.array_equal(got.view(np.uint64), product.view(np.uint64)), shift
+        assert np.array_equal(_transform(points, m), points + np.array(shift)), shift

@@ -35,7 +35,7 @@ def _card(n=10, k=4, apex=(False, False), offset=0.0):
 
 
 def _analyze(vertices, faces):
-    v, f = merge_vertices(vertices, faces, tolerance=1e-9)
+    v, f = merge_vertices(vertices, faces)
     comps = split_components(HairMesh(IDENT, v, f))
     return comps, analyze_cards(
         comps.vertices, comps.faces, comps.face_component, comps.component_watertight
@@ -293,9 +293,10 @@ def test_real_files_match_the_reference_table(real_units):
 
 
 def test_non_manifold_edge_is_not_a_card():
-    """Two tubes glued along one edge: that edge has four faces, the component is open."""
+    """Two tubes glued along one edge: that edge has four faces, the component is no
+    card, and it is counted as two closed cards fused, not as an open strip."""
     v1, f1 = _card(8)
     v2, f2 = _card(8, offset=0.001)
     v2[0], v2[1] = v1[0], v1[1]  # share the first ring's first edge
     comps, res = _analyze(np.vstack([v1, v2]), np.vstack([f1, f2 + len(v1)]))
-    assert len(res["cause"]) == 1 and _cause_names(res) == ["open"]
+    assert len(res["cause"]) == 1 and _cause_names(res) == ["fused"]
