@@ -34,13 +34,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--out", required=True, help="mesh file (.glb/.obj/.ply); control points go beside it"
     )
-    ap.add_argument("--temperature", type=float, default=SampleConfig.temperature)
+    ap.add_argument(
+        "--temperature", type=float, help="0: greedy (default: the sampler's; official: 0)"
+    )
     ap.add_argument("--top-k", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-cache", action="store_true")
     ap.add_argument("--int8", action="store_true", help="int8 linear weights (faster on a CPU)")
-    ap.add_argument("--max-tokens", type=int, default=SampleConfig.max_tokens)
+    ap.add_argument("--max-tokens", type=int, help="token limit (default: the network's)")
+    official = ap.add_argument_group("the official CHARM network (a released checkpoint)")
+    official.add_argument("--shape-vae", help="shapevae-256.ckpt, where CKPT lacks the encoder")
+    official.add_argument(
+        "--config", help="the official model config: infer.yml, or a JSON of its kwargs"
+    )
     args = ap.parse_args(argv)
+    if args.config or args.shape_vae or not checkpoint.is_project_checkpoint(args.checkpoint):
+        return sample_official(args)
+    args.max_tokens = args.max_tokens or SampleConfig.max_tokens
+    if args.temperature is None:
+        args.temperature = SampleConfig.temperature
     model, tcfg, _ = checkpoint.load(args.checkpoint)
     if args.int8:
         model = quantize_int8(model)
@@ -69,6 +81,42 @@ def main(argv: list[str] | None = None) -> int:
             }
         )
     )
+    return 0
+
+
+def sample_official(args) -> int:
+    """The released CHARM checkpoint through the official network and rules: greedy by
+    default, a ``hair_reform.ply`` in, the official ``hair.json`` (or a mesh) out."""
+    from model.charm_generate import generate as generate_official
+    from model.charm_io import hair_json, load_network, read_cloud
+
+    if not args.pointcloud or Path(args.pointcloud).suffix.lower() != ".ply":
+        raise SystemExit("animehair sample: the official network reads --pointcloud FILE.ply")
+    net = load_network(args.checkpoint, shape_vae=args.shape_vae, config=args.config)
+    g = generate_official(
+        net,
+        read_cloud(args.pointcloud),
+        max_seq_len=args.max_tokens,
+        temperature=args.temperature or 0.0,  # greedy by default, as the official infer.py
+        seed=args.seed,
+    )
+    strands = g.strands()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".json":
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(json.dumps(hair_json(strands)))
+        tmp.replace(out)
+    else:
+        from pipeline.dataset.export import export_mesh
+        from pipeline.geometry.cards import build_mesh
+
+        rows = np.concatenate(strands) if strands else np.zeros((0, 5))
+        mesh = build_mesh(rows[:, :3], rows[:, 3], rows[:, 4], [len(s) for s in strands])
+        export_mesh(mesh, out)
+    ended = "eos" if not g.not_eos.all() else "limit"
+    summary = {"strands": len(strands), "points": int(sum(map(len, strands))), "steps": len(g.mos)}
+    print(json.dumps({**summary, "ended": ended, "out": str(out)}))  # noqa: T201
     return 0
 
 

@@ -16,6 +16,9 @@ import torch
 from model.config import TrainConfig
 from model.network import HairTransformer
 
+#: the ``format`` of this project's checkpoints (their safetensors metadata)
+FORMAT = "animehair-charm-1"
+
 
 def save(
     path: str | Path,
@@ -33,7 +36,7 @@ def save(
         "config": json.dumps(cfg.to_dict()),
         "step": str(step),
         "tokenizer": json.dumps(cfg.model.tokenizer.to_dict()),
-        "format": "animehair-charm-1",
+        "format": FORMAT,
     }
     if extra:
         meta["extra"] = json.dumps(extra)
@@ -80,6 +83,14 @@ def read_metadata(path: str | Path) -> dict:
         return dict(fh.metadata() or {})
 
 
+def is_project_checkpoint(path: str | Path) -> bool:
+    """Whether ``path`` is a checkpoint this project wrote (else, perhaps, an official one)."""
+    try:
+        return read_metadata(path).get("format") == FORMAT
+    except Exception:  # not safetensors at all
+        return False
+
+
 def load(
     path: str | Path, *, device: str | torch.device = "cpu"
 ) -> tuple[HairTransformer, TrainConfig, int]:
@@ -87,7 +98,7 @@ def load(
     from safetensors.torch import load_file
 
     meta = read_metadata(path)
-    if meta.get("format") != "animehair-charm-1":
+    if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: not an AnimeHair CHARM checkpoint")
     cfg = TrainConfig.from_dict(json.loads(meta["config"]))
     # weights come from the checkpoint, never from a configured pretrained path
