@@ -254,6 +254,19 @@ class CharmNetwork(nn.Module):
         x = self.coarse_gateloop_block(torch.cat([pc_embed, sos, tokens], dim=1))
         return self.decoder(x)[:, pc_embed.shape[1] :]
 
+    def extend(self, x: torch.Tensor, cache=None) -> tuple[torch.Tensor, tuple]:
+        """The hidden state after new inputs ``x`` (B, k, dim), given the cache of the
+        inputs before them (None: ``x`` is all of it); returns (B, 1, dim) and the cache.
+        GateLoop carries its scan state, the decoder its keys and values."""
+        loops, attn = cache if cache is not None else (None, None)
+        states = []
+        for i, layer in enumerate(self.coarse_gateloop_block.gateloops):
+            out, state = layer(x, cache=None if loops is None else loops[i], return_cache=True)
+            states.append(state)
+            x = x + out
+        h, attn = self.decoder(x, cache=attn, return_hiddens=True)
+        return h[:, -1:], (states, attn)
+
     def heads(self, h, e_xyz, e_w) -> dict[str, torch.Tensor]:
         b, n = h.shape[:2]
         return {

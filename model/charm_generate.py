@@ -89,8 +89,10 @@ def generate(
     max_seq_len: int | None = None,
     temperature: float = 0.0,
     seed: int = 0,
+    use_cache: bool = True,
 ) -> Generated:
-    """Generate from one point cloud (1, N, 6) or (N, 6)."""
+    """Generate from one point cloud (1, N, 6) or (N, 6); ``use_cache`` False recomputes
+    the whole sequence at each step (the same tokens: a test holds them equal)."""
     cfg = net.cfg
     pc = pc if pc.dim() == 3 else pc[None]
     generator = torch.Generator(device=pc.device).manual_seed(seed)
@@ -98,11 +100,14 @@ def generate(
     axes = (cfg.translation_x, cfg.translation_y, cfg.translation_z)
     starts = np.array([a.edges[0] for a in axes], dtype=np.float32)
     pc_embed = net.embed_pc(pc)
+    prefix = torch.cat([pc_embed, net.sos_token.view(1, 1, -1)], dim=1)
     tokens = pc_embed.new_zeros(1, 0, cfg.dim)
     rows, log = [], []
     n_mos, strand, eos_at = 0, [], None
+    h, cache = net.extend(prefix) if use_cache else (None, None)
     for step in range(steps):
-        h = net.hidden(pc_embed, tokens)[:, -1:]  # (1, 1, dim): predicts the next token
+        if not use_cache:  # the whole sequence again: (1, 1, dim) predicts the next token
+            h = net.hidden(pc_embed, tokens)[:, -1:]
         xyz = _pick(net.to_translation_logits(h).view(1, 1, 3, -1), temperature, generator)
         e_xyz = net.translation_embed(xyz).flatten(-2)
         w = _pick(net.to_width_logits(torch.cat([h, e_xyz], -1)), temperature, generator)
@@ -136,7 +141,10 @@ def generate(
             token = net.embed_tokens(xyz, w, t)[0]
         if n_mos >= EOS_AFTER_MOS and torch.sigmoid(net.to_eos_logits(h)).item() > 0.5:
             eos_at = step
-        tokens = torch.cat([tokens, token], dim=1)
+        if use_cache:
+            h, cache = net.extend(token, cache)
+        else:
+            tokens = torch.cat([tokens, token], dim=1)
     not_eos = np.ones(len(rows), dtype=bool)
     if eos_at is not None:
         not_eos[eos_at:] = False

@@ -215,3 +215,12 @@ def test_sample_command_writes_the_official_hair_json(reference, tmp_path, capsy
     assert summary["ended"] == "eos" and summary["strands"] == 7
     mesh = tmp_path / "hair.glb"
     assert main([*argv[:-1], str(mesh)]) == 0 and mesh.stat().st_size > 1000
+
+
+def test_cached_generation_equals_uncached(reference, tiny):
+    pc = reference["inputs"]["pc"][1:2]
+    for temperature in (0.0, 1.0):
+        a = generate(tiny, pc, max_seq_len=60, temperature=temperature, seed=3)
+        b = generate(tiny, pc, max_seq_len=60, temperature=temperature, seed=3, use_cache=False)
+        np.testing.assert_array_equal(a.translation, b.translation)
+        assert a.mos.tolist() == b.mos.tolist() and a.log == b.log
