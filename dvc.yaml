@@ -241,6 +241,7 @@ stages:
     - shards.test_size
     - shards.val_size
     - shards.hash_quantum
+    - shards.train_list
     outs:
     - ${shards.out}
     metrics:

@@ -84,6 +84,7 @@ shards:
   test_size: 10
   val_size: 10
   hash_quantum: 1.0e-04
+  train_list: null          # an official data/train_list.json: files whose path holds a listed id train
 
 pointclouds:
   out: data/pointclouds
@@ -109,10 +110,12 @@ train:
   # training hairstyle (the README's "Training for real" trains one). null: the preset's own
   max_steps: 60
   live: dvclive
+  clock: data/train_clock   # the run's seconds and tokens/s: no DVC output, so dvc.lock stays put
 
 evaluate:
   out: data/evaluate
   metrics: metrics/evaluate.json
+  clock: data/evaluate_clock  # its seconds per hairstyle: no DVC output either
   max_hairstyles: 6
   max_tokens: 8192
   temperature: 0.0

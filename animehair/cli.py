@@ -6,9 +6,12 @@ import argparse
 import dataclasses
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
+from pipeline.run.errors import VERBOSE_ENV, UserError, existing_dir, one_line
+from pipeline.run.layout import require_shards
 from pipeline.run.params import DEFAULT_PARAMS, Params, load_params
 from schemas import Status
 
@@ -80,7 +83,7 @@ def cmd_mesh(args) -> int:
     from pipeline.dataset.export import export_mesh, hairstyle_mesh
     from pipeline.dataset.readers import find_hairstyle
 
-    h = find_hairstyle(args.shards, args.id)
+    h = find_hairstyle(require_shards(args.shards), args.id)
     mesh = hairstyle_mesh(h, triangles=args.triangles)
     export_mesh(mesh, args.out, colors=not args.no_colors)
     print(f"{args.id}: {len(h.card_length)} cards, {len(mesh.faces)} triangles -> {args.out}")  # noqa: T201
@@ -89,9 +92,9 @@ def cmd_mesh(args) -> int:
 
 def cmd_stats(args) -> int:
     from pipeline.dataset.statistics import compute_stats, format_table
-    from pipeline.run.layout import report_path, shards_root
+    from pipeline.run.layout import report_path
 
-    report = args.report or report_path(shards_root(args.shards))
+    report = args.report or report_path(require_shards(args.shards))
     summary = compute_stats(args.shards, report=report, plot_dir=args.plots)
     print(format_table(summary))  # noqa: T201
     if args.json:
@@ -101,12 +104,27 @@ def cmd_stats(args) -> int:
 
 def cmd_report(args) -> int:
     from pipeline.dataset.html_report import PER_PAGE, write_report_page
-    from pipeline.run.layout import shards_root
 
     execution = _params(args).execution
     per_page = args.per_page or PER_PAGE
-    page = write_report_page(shards_root(args.shards), args.out, execution, per_page=per_page)
+    page = write_report_page(require_shards(args.shards), args.out, execution, per_page=per_page)
     print(f"report: {page}")  # noqa: T201
+    return 0
+
+
+def cmd_export(args) -> int:
+    from animehair.charm_format import export_charm
+
+    counts = export_charm(require_shards(args.shards), args.out, clouds=args.pointclouds)
+    print(f"{sum(counts.values())} hairstyles ({counts}) -> {args.out}")  # noqa: T201
+    return 0
+
+
+def cmd_import(args) -> int:
+    from animehair.charm_format import import_charm
+
+    metrics = import_charm(existing_dir(args.folder, "folder"), args.out, _params(args))
+    print(json.dumps(metrics, indent=2))  # noqa: T201
     return 0
 
 
@@ -169,6 +187,19 @@ def build_parser() -> argparse.ArgumentParser:
     parallel(p)
     p.set_defaults(func=cmd_report)
 
+    p = sub.add_parser("export", help="shards in another format: the official CHARM files")
+    p.add_argument("shards")
+    p.add_argument("out")
+    p.add_argument("--format", choices=["charm"], required=True)
+    p.add_argument("--pointclouds", help="point-cloud folder (default: beside the shards)")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("import", help="a folder of official CHARM hair.json files -> shards")
+    p.add_argument("folder")
+    p.add_argument("--out", required=True)
+    p.add_argument("--format", choices=["charm"], required=True)
+    p.set_defaults(func=cmd_import)
+
     # listed here for --help; their own parsers (in model/) read the arguments
     for name, text in MODEL_HELP.items():
         sub.add_parser(name, help=f"{text} (animehair {name} --help)", add_help=False)
@@ -188,8 +219,13 @@ MODEL_HELP = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+def _global_flags(argv: list[str]) -> tuple[bool, list[str]]:
+    """``-v`` anywhere before the command or in it, and the rest of the arguments."""
+    verbose = any(a in ("-v", "--verbose") for a in argv)
+    return verbose, [a for a in argv if a not in ("-v", "--verbose")]
+
+
+def _run(argv: list[str]) -> int:
     if argv and argv[0] == "evaluate":
         from animehair.build import reference_surface
         from model.evaluate import main as evaluate_main
@@ -200,11 +236,25 @@ def main(argv: list[str] | None = None) -> int:
 
         return importlib.import_module(MODEL_COMMANDS[argv[0]]).main(argv[1:])
     args = build_parser().parse_args(argv)
+    load_params(args.params)  # a bad params file is named before anything runs
+    return args.func(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """A mistake (a bad path, param, id or preset) is one line and exit 2; ``-v`` shows
+    its traceback, and the debug log."""
+    verbose, argv = _global_flags(sys.argv[1:] if argv is None else list(argv))
     logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.WARNING,
+        level=logging.DEBUG if verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    return args.func(args)
+    try:
+        return _run(argv)
+    except UserError as exc:
+        if verbose or os.environ.get(VERBOSE_ENV):
+            raise
+        print(one_line("animehair", exc), file=sys.stderr)  # noqa: T201
+        return 2
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from model.charm import CharmConfig, CharmNetwork
+from pipeline.run.errors import UserError
 
 #: where the frozen encoder's weights sit in the network (``model.`` + their names in
 #: shapevae-256.ckpt, once its Lightning ``model.`` prefix is gone)
@@ -27,7 +28,7 @@ CONDITIONER = "conditioner.model."
 CLOUD_POINTS = 4096
 
 
-class CheckpointError(ValueError):
+class CheckpointError(UserError):
     """A checkpoint that cannot be read, or does not match its config."""
 
 

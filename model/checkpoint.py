@@ -97,9 +97,14 @@ def load(
     """Model, training config and step of a checkpoint."""
     from safetensors.torch import load_file
 
+    from pipeline.run.errors import UserError, existing_file
+
+    existing_file(path, "checkpoint")
+    if not is_project_checkpoint(path):
+        raise UserError(
+            f"{path}: not a checkpoint of this project (an official one: animehair sample)"
+        )
     meta = read_metadata(path)
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{path}: not an AnimeHair CHARM checkpoint")
     cfg = TrainConfig.from_dict(json.loads(meta["config"]))
     # weights come from the checkpoint, never from a configured pretrained path
     import dataclasses

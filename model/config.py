@@ -14,6 +14,15 @@ from pathlib import Path
 import yaml
 
 from model.tokenizer import TokenizerConfig
+from pipeline.run.errors import UserError, nearest
+
+#: the keys of a row or summary that read the clock: the same run gives other values each time
+CLOCK_KEYS = ("seconds", "tokens_per_s", "seconds_per_hairstyle")
+
+
+def without_clock(row: dict) -> dict:
+    """``row`` less the clock's keys (:data:`CLOCK_KEYS`)."""
+    return {k: v for k, v in row.items() if k not in CLOCK_KEYS}
 
 
 @dataclass(frozen=True)
@@ -222,6 +231,11 @@ def load_config(name_or_path: str, overrides: dict | None = None) -> TrainConfig
         base = PRESETS[name_or_path]().to_dict()
     else:
         path = Path(name_or_path)
+        if not path.is_file():
+            raise UserError(
+                f"no preset or config file {name_or_path!r}{nearest(name_or_path, PRESETS)}; "
+                f"presets: {', '.join(PRESETS)}"
+            )
         raw = (
             yaml.safe_load(path.read_text())
             if path.suffix in (".yaml", ".yml")

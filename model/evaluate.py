@@ -42,6 +42,7 @@ import torch
 
 from model import checkpoint
 from model.baselines import train_pool
+from model.config import without_clock
 from model.data import hairstyle_sequence
 from model.metrics import NAMES, WORST, all_metrics, card_metrics
 from model.sample import SampleConfig, card_prefix, generate, mesh_points, to_hairstyle
@@ -155,8 +156,12 @@ def evaluate(
     reference: Reference | None = None,
     device: torch.device | str = "cpu",
     train_from: tuple[str | Path, str | Path] | None = None,
+    clock: str | Path | None = None,
 ) -> dict:
     """Score the model and the baselines on ``cfg.split`` of a shards root.
+
+    ``clock``: a folder for the metrics as they are; ``out`` then gets them without the
+    clock's keys, so that the same evaluation writes the same bytes there.
 
     ``train_from``: the (shards, point clouds) of another build whose train split the
     baselines draw from, for test hairstyles the model never saw the like of (the real
@@ -215,7 +220,10 @@ def evaluate(
     )
     write_table(table, out / "per_hairstyle.parquet")
     metrics = summarize(rows, seconds, cfg.sample)
-    write_json(metrics, out / "metrics.json")
+    write_json(metrics if clock is None else without_clock(metrics), out / "metrics.json")
+    if clock is not None:  # the clock's figures, outside the (reproducible) output
+        Path(clock).mkdir(parents=True, exist_ok=True)
+        write_json(metrics, Path(clock) / "metrics.json")
     if sheet:
         from pipeline.dataset.render import render_grid, render_roots
 
@@ -302,8 +310,9 @@ def stage_main() -> None:
         p.pointclouds.out,
         p.evaluate.out,
         cfg=EvalConfig.from_params(p.evaluate),
+        clock=p.evaluate.clock,
     )
-    write_json(metrics, p.evaluate.metrics)
+    write_json(without_clock(metrics), p.evaluate.metrics)
 
 
 def main(argv: list[str] | None = None, *, reference_for=None) -> int:

@@ -21,11 +21,12 @@ import torch
 from tqdm.auto import tqdm
 
 from model import checkpoint
-from model.config import TrainConfig, load_config
+from model.config import TrainConfig, load_config, without_clock
 from model.data import ShardDataset, bucket_groups, bucketed, collate
 from model.network import Batch, HairTransformer, LossWeights, parameter_count
 from model.tokenizer import POINT
-from pipeline.run.layout import default_clouds, metrics_path, model_path
+from pipeline.run.errors import existing_dir
+from pipeline.run.layout import default_clouds, metrics_path, model_path, require_shards
 
 log = logging.getLogger(__name__)
 
@@ -207,6 +208,7 @@ def train(
     progress: bool = True,
     minutes: float | None = None,
     until: int | None = None,
+    clock: str | Path | None = None,
 ) -> dict:
     """Train ``cfg`` on the train split; returns the final metrics (also ``out/metrics.json``).
 
@@ -215,7 +217,9 @@ def train(
     instead of ``max_steps``, over which the learning rate warms up and decays. ``until``:
     stop after that step, as a run cut short would, leaving a checkpoint to ``resume``
     from: the resumed run goes on with the same rates and micro-batches. ``log``: called
-    with each row (rank 0), e.g. DVCLive's."""
+    with each row (rank 0), e.g. DVCLive's. ``clock``: a folder for the rows and metrics
+    as they are, while ``out`` gets them without the clock's keys (:data:`CLOCK_KEYS`), so
+    that the same training writes the same bytes there."""
     rank, world, device = setup_distributed()
     bound_heap()
     torch.manual_seed(cfg.seed + rank)
@@ -252,6 +256,7 @@ def train(
     if until is not None:
         n_steps = min(n_steps, until)
     history = History(out, start) if rank == 0 else None
+    timed = History(Path(clock), start) if rank == 0 and clock is not None else None
     bar = tqdm(range(start, n_steps), disable=not progress or rank != 0, desc="train", unit="step")
     t0, tokens, saved = time.perf_counter(), 0, time.perf_counter()
     cond_params = list(model.condition.parameters())
@@ -303,7 +308,9 @@ def train(
         if val and ((step + 1) % cfg.eval_every == 0 or last or step == start):
             row.update({f"val_{k}": v for k, v in evaluate_loss(model, val, cfg, device).items()})
         if history is not None:
-            history.add(row)
+            history.add(row if timed is None else without_clock(row))
+            if timed is not None:
+                timed.add(row)
             if log is not None:
                 log(row)
         due = (step + 1) % cfg.checkpoint_every == 0
@@ -316,9 +323,16 @@ def train(
     metrics: dict = {}
     if history is not None:
         history.close()
-        metrics = _summary(history.rows, parameter_count(model))
+        rows = history.rows
+        if timed is not None:
+            timed.close()
+            rows = timed.rows
+        metrics = _summary(rows, parameter_count(model))
         if metrics:
-            metrics_path(out).write_text(json.dumps(metrics, indent=2))
+            kept = metrics if timed is None else without_clock(metrics)
+            metrics_path(out).write_text(json.dumps(kept, indent=2))
+            if timed is not None:
+                metrics_path(clock).write_text(json.dumps(metrics, indent=2))
     if world > 1:
         torch.distributed.destroy_process_group()
     return metrics
@@ -370,8 +384,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.precision:
         over["precision"] = args.precision
     cfg = load_config(args.config, over)
-    shards = Path(args.shards)
+    shards = require_shards(args.shards)
     clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(shards)
+    existing_dir(clouds, "point-cloud folder")
     logging.basicConfig(level=logging.INFO)
     metrics = train(
         cfg, shards, clouds, args.out, resume=args.resume, minutes=args.minutes, until=args.until

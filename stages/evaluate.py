@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pipeline.run.errors import stage_entry
 
+
+@stage_entry("evaluate")
 def main() -> None:
     from model.evaluate import stage_main
 

@@ -40,6 +40,7 @@ from pipeline.formats.gltf import (
 )
 from pipeline.formats.provenance import UNKNOWN, Provenance, license_refusal, read_provenance
 from pipeline.run.claims import geometry_key
+from pipeline.run.errors import stage_entry
 from pipeline.run.io import sha256_bytes
 from pipeline.run.params import ExtractParams, LicenseParams, Params
 from pipeline.run.runner import SourceFile, StageSpec, run_stage
@@ -389,6 +390,7 @@ SPEC = StageSpec(
 )
 
 
+@stage_entry("extract")
 def main() -> None:
     run_stage(SPEC)
 

@@ -10,6 +10,7 @@ from pipeline.dataset import records as rec
 from pipeline.dataset.records import Cards, Rejected, with_stats
 from pipeline.geometry.arrays import card_index
 from pipeline.geometry.shapes import unit_dims
+from pipeline.run.errors import stage_entry
 from pipeline.run.params import GatesParams
 from pipeline.run.runner import StageSpec, run_stage
 from schemas import Reason
@@ -52,6 +53,7 @@ SPEC = StageSpec(
 )
 
 
+@stage_entry("gates")
 def main() -> None:
     run_stage(SPEC)
 

@@ -45,6 +45,7 @@ from pipeline.geometry.arrays import (
     sort_by_key,
 )
 from pipeline.geometry.near import HASH_MIX, DensePile, near_pairs
+from pipeline.run.errors import stage_entry
 from pipeline.run.params import MergeParams
 from pipeline.run.runner import StageSpec, run_stage
 from schemas import Reason
@@ -304,6 +305,7 @@ SPEC = StageSpec(
 )
 
 
+@stage_entry("merge")
 def main() -> None:
     run_stage(SPEC)
 

@@ -21,6 +21,7 @@ from pipeline.dataset.records import Cards, Hairstyle, with_stats
 from pipeline.geometry.arrays import card_index, card_offsets
 from pipeline.geometry.frames import frames
 from pipeline.geometry.shapes import TRIANGLE_K
+from pipeline.run.errors import stage_entry
 from pipeline.run.params import ParameterizeParams
 from pipeline.run.runner import StageSpec, run_stage
 from schemas import CardShape
@@ -122,6 +123,7 @@ SPEC = StageSpec(
 )
 
 
+@stage_entry("parameterize")
 def main() -> None:
     run_stage(SPEC)
 

@@ -19,6 +19,7 @@ from pipeline.dataset import arrow
 from pipeline.dataset import records as rec
 from pipeline.geometry.cards import build_mesh
 from pipeline.geometry.surface import sample_surface, seed_of
+from pipeline.run.errors import stage_entry
 from pipeline.run.executor import map_tasks, task_stream
 from pipeline.run.io import atomic_path, parquet_options, reset_dir
 from pipeline.run.layout import cloud_path, shard_files
@@ -134,6 +135,7 @@ def cloud_stream(shards_root: str | Path, out_dir: str | Path, params: Params):
         tmp.replace(cloud_path(out_dir, index[shard.resolve()], group))
 
 
+@stage_entry("pointclouds")
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
     params = load_params()

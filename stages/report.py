@@ -5,11 +5,13 @@ from __future__ import annotations
 import logging
 
 from pipeline.dataset.html_report import write_report_page
+from pipeline.run.errors import stage_entry
 from pipeline.run.params import load_params
 
 STAGE = "report"
 
 
+@stage_entry("report")
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
     params = load_params()

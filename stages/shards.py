@@ -16,10 +16,11 @@ that geometry hash, so copies can never straddle train and test.
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 from collections import Counter
 from collections.abc import Callable
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pyarrow as pa
@@ -31,6 +32,7 @@ from pipeline.dataset import records as rec
 from pipeline.dataset.dataset_card import write_card
 from pipeline.dataset.records import report_row
 from pipeline.formats.provenance import Provenance
+from pipeline.run.errors import stage_entry
 from pipeline.run.io import atomic_path, parquet_options, read_report, write_json, write_report
 from pipeline.run.layout import metrics_path, shard_path, shards_dir, stage_parts
 from pipeline.run.params import Params, ShardsParams, load_params
@@ -67,9 +69,11 @@ def table_hashes(table: pa.Table, quantum: float) -> list[str]:
     ]
 
 
-def assign_splits(hashes: list[str], p: ShardsParams) -> list[str]:
-    """Test: the ``test_size`` hairstyles of lowest hash; val: the next ``val_size``."""
-    order = sorted(range(len(hashes)), key=lambda i: hashes[i])
+def assign_splits(hashes: list[str], p: ShardsParams, train: list[bool] | None = None) -> list[str]:
+    """Test: the ``test_size`` hairstyles of lowest hash; val: the next ``val_size``; the
+    rest, and every one that ``train`` marks, train."""
+    train = train or [False] * len(hashes)
+    order = sorted((i for i in range(len(hashes)) if not train[i]), key=lambda i: hashes[i])
     split = ["train"] * len(hashes)
     for rank, i in enumerate(order):
         if rank < p.test_size:
@@ -77,6 +81,23 @@ def assign_splits(hashes: list[str], p: ShardsParams) -> list[str]:
         elif rank < p.test_size + p.val_size:
             split[i] = "val"
     return split
+
+
+def read_train_list(path: str | Path) -> set[str]:
+    """The ids of an official ``train_list.json`` (``d/id``, PAniC-3D's VroidHub layout)."""
+    ids = json.loads(Path(path).read_text())
+    if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+        raise ValueError(f"{path}: not a JSON list of ids")
+    return {i.strip("/") for i in ids}
+
+
+def holds_listed_id(source: str, ids: set[str]) -> bool:
+    """Whether the path holds one of ``ids`` as consecutive components (the file's name
+    without its suffix standing for the last): ``vroid/3/123.vrm`` holds ``3/123``."""
+    parts = PurePosixPath(source).with_suffix("").parts
+    return any(
+        "/".join(parts[i:j]) in ids for i in range(len(parts)) for j in range(i + 1, len(parts) + 1)
+    )
 
 
 class ShardWriter:
@@ -190,11 +211,13 @@ def build_shards(
         else:
             first_of[ghash] = (source, hid)
             keep[(pi, ri)] = len(keep)
-    kept_hashes = [None] * len(keep)
-    for _source, pi, ri, ghash, _hid in entries:
+    kept_hashes, kept_train = [None] * len(keep), [False] * len(keep)
+    listed = read_train_list(p.train_list) if p.train_list else set()
+    for source, pi, ri, ghash, _hid in entries:
         if (pi, ri) in keep:
             kept_hashes[keep[(pi, ri)]] = ghash
-    splits = assign_splits(kept_hashes, p)
+            kept_train[keep[(pi, ri)]] = bool(listed) and holds_listed_id(source, listed)
+    splits = assign_splits(kept_hashes, p, kept_train)
 
     # pass 2: write shards in source order, straight from the Arrow columns
     shard_dir = shards_dir(out_dir)
@@ -282,6 +305,7 @@ def summarize(report: list[dict], *, n_shards: int, n_points: int, split_counts:
     }
 
 
+@stage_entry("shards")
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
     params = load_params()

@@ -15,6 +15,7 @@ import schemas
 from pipeline.dataset import records as rec
 from pipeline.dataset.records import Components, HairMesh, with_stats
 from pipeline.geometry.arrays import rank_by_first, sort_by_key, stable_order
+from pipeline.run.errors import stage_entry
 from pipeline.run.params import SplitParams
 from pipeline.run.runner import StageSpec, run_stage
 
@@ -131,6 +132,7 @@ SPEC = StageSpec(
 )
 
 
+@stage_entry("split")
 def main() -> None:
     run_stage(SPEC)
 

@@ -15,6 +15,7 @@ from pipeline.dataset import records as rec
 from pipeline.dataset.records import Cards
 from pipeline.geometry.arrays import card_index
 from pipeline.geometry.shapes import triangles_to_diamonds
+from pipeline.run.errors import stage_entry
 from pipeline.run.params import StandardizeParams
 from pipeline.run.runner import StageSpec, run_stage
 
@@ -40,6 +41,7 @@ SPEC = StageSpec(
 )
 
 
+@stage_entry("standardize")
 def main() -> None:
     run_stage(SPEC)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 
 from pipeline.dataset.statistics import compute_stats, format_table
+from pipeline.run.errors import stage_entry
 from pipeline.run.io import write_json
 from pipeline.run.layout import report_path
 from pipeline.run.params import load_params
@@ -14,6 +15,7 @@ log = logging.getLogger(__name__)
 STAGE = "stats"
 
 
+@stage_entry("stats")
 def main() -> None:
     logging.basicConfig(level=logging.INFO)
     params = load_params()

@@ -10,12 +10,15 @@ from __future__ import annotations
 import json
 import logging
 
+from pipeline.run.errors import stage_entry
 
+
+@stage_entry("train")
 def main() -> None:
     from dvclive import Live
 
     from model.config import load_config
-    from model.train import train
+    from model.train import train, without_clock
     from pipeline.run.params import load_params
 
     logging.basicConfig(level=logging.INFO)
@@ -26,16 +29,24 @@ def main() -> None:
     live.log_param("config", json.dumps(cfg.to_dict()))
 
     def log(row: dict) -> None:
-        for k, v in row.items():
+        for k, v in without_clock(row).items():
             if k != "step":  # train_loss -> train/loss: one plot folder per split
                 name = k.replace("_", "/", 1) if k.startswith(("train_", "val_")) else k
                 live.log_metric(name, v)
         live.next_step()
 
+    # the clock's figures go to train.clock, outside every DVC output: the same training
+    # then writes the same bytes, and a second `dvc repro` leaves dvc.lock as it was
     metrics = train(
-        cfg, params.shards.out, params.pointclouds.out, params.train.out, log=log, progress=False
+        cfg,
+        params.shards.out,
+        params.pointclouds.out,
+        params.train.out,
+        log=log,
+        progress=False,
+        clock=params.train.clock,
     )
-    for k, v in metrics.items():
+    for k, v in without_clock(metrics).items():
         live.summary[k] = v
     live.end()
 

@@ -9,6 +9,7 @@ import schemas
 from pipeline.dataset import records as rec
 from pipeline.dataset.records import Cards, Components, with_stats
 from pipeline.geometry.rings import analyze_cards
+from pipeline.run.errors import stage_entry
 from pipeline.run.params import UnitsParams
 from pipeline.run.runner import StageSpec, run_stage
 from schemas import CARD_CAUSES
@@ -74,6 +75,7 @@ SPEC = StageSpec(
 )
 
 
+@stage_entry("units")
 def main() -> None:
     run_stage(SPEC)
 

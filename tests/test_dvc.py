@@ -61,6 +61,16 @@ def test_repro_runs_everything_then_nothing(project):
     assert json.loads((project / "metrics" / "evaluate.json").read_text())["hairstyles"] == 1
     again = _run(["dvc", "repro"], project)
     assert _ran(again) == []
+    # the model and its scores again: the same bytes, so dvc.lock stays as it was; the
+    # clock's figures go outside every output
+    lock = (project / "dvc.lock").read_text()
+    for stage in ("train", "evaluate"):
+        _run(["dvc", "repro", "-f", "-s", stage], project)
+    assert (project / "dvc.lock").read_text() == lock
+    clock = json.loads((project / "data" / "train_clock" / "metrics.json").read_text())
+    assert (
+        clock["seconds"] > 0 and "seconds" not in (project / "dvclive" / "metrics.json").read_text()
+    )
     metrics = _run(["dvc", "metrics", "show"], project)
     assert "accepted" in metrics and "reasons.low_recall" in metrics
     _run(["dvc", "plots", "show", "--out", "plots_html"], project)
@@ -127,3 +137,27 @@ def test_real_input_dir_skips_synthesis(project, real_vroid):
         "unity/yeh_chun_yu_chunyu.glb": ("accepted", None),
         "unity/ygdelta_mymodel.glb": ("accepted", None),
     }
+
+
+def _fails(cmd, cwd) -> str:
+    env = {**os.environ, "PATH": f"{BIN}:{os.environ['PATH']}", "DVC_NO_ANALYTICS": "1"}
+    res = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    assert res.returncode != 0, res.stdout
+    return res.stdout + res.stderr
+
+
+def test_a_bad_input_dir_or_param_stops_the_first_stage_with_its_line(project):
+    before = (project / "params.yaml").read_text()
+    try:
+        _set(project, "input", "dir", "/nonexistent")
+        # DVC checks the extract stage's deps first and names the missing folder itself
+        out = _fails(["dvc", "repro"], project)
+        assert "failed to reproduce 'extract'" in out and "'/nonexistent'" in out, out
+        assert "Traceback" not in out
+        (project / "params.yaml").write_text(before)
+        _set(project, "merge", "seam_tolerance", "abc")
+        out = _fails(["dvc", "repro"], project)
+        assert "merge.seam_tolerance must be a number, got 'abc'" in out, out
+        assert "Traceback" not in out
+    finally:
+        (project / "params.yaml").write_text(before)

@@ -17,6 +17,8 @@ from tests.conftest import REPO
 from tests.imports import closure, module_file
 
 COMMAND = re.compile(r"^python -m ([\w.]+)")
+#: params keys that say where files go, never what is in them
+PATH_KEYS = ("out", "metrics", "live", "clock")
 
 
 def _empty(path: Path) -> bool:
@@ -68,7 +70,7 @@ def test_params_are_named_per_key_and_exist():
             assert leaf, f"{name}: params name whole section {key!r}, not its keys"
             assert leaf in params[section], f"{name}: {key} is not in params.yaml"
             # where artifacts go and how work is spread never change an artifact
-            assert section != "execution" and leaf not in ("out", "metrics", "live"), (name, key)
+            assert section != "execution" and leaf not in PATH_KEYS, (name, key)
 
 
 def test_every_stage_section_key_is_tracked():
@@ -78,7 +80,7 @@ def test_every_stage_section_key_is_tracked():
     for name, stage in dvc["stages"].items():
         if name not in params:
             continue
-        want = {f"{name}.{k}" for k in params[name] if k not in ("out", "metrics", "live")}
+        want = {f"{name}.{k}" for k in params[name] if k not in PATH_KEYS}
         assert want <= set(stage.get("params", [])), (name, sorted(want - set(stage["params"])))
 
 

@@ -161,3 +161,43 @@ def test_no_module_is_longer_than_its_limit():
         if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
     }
     assert long == {}
+
+
+def module_cycles(root: Path) -> list[list[str]]:
+    """Strongly connected groups of project modules that import each other, function-local
+    imports and modules of one package included (a package importing its own submodule is
+    no circle: its ``__init__`` is where the submodules meet)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    modules = project_modules(root)
+    index = {m: i for i, m in enumerate(modules)}
+    edges = [
+        (index[m], index[t])
+        for m in modules
+        for t, _ in direct_imports(root, m)
+        if t in index and t != m and not t.startswith(m + ".")
+    ]
+    if not edges:
+        return []
+    a, b = zip(*edges, strict=True)
+    graph = sp.coo_matrix(([1] * len(a), (a, b)), shape=(len(modules),) * 2)
+    _, label = connected_components(graph, directed=True, connection="strong")
+    groups: dict[int, list[str]] = {}
+    for m, lab in zip(modules, label, strict=True):
+        groups.setdefault(int(lab), []).append(m)
+    return [sorted(g) for g in groups.values() if len(g) > 1]
+
+
+def test_no_module_circle_also_inside_a_package():
+    assert module_cycles(REPO) == []
+
+
+def test_a_circle_is_found(tmp_path):
+    pkg = tmp_path / "stages" / "toy"
+    pkg.mkdir(parents=True)
+    (tmp_path / "stages" / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from stages.toy import b\n")
+    (pkg / "b.py").write_text("from stages.toy.a import f\n")
+    assert module_cycles(tmp_path) == [["stages.toy.a", "stages.toy.b"]]

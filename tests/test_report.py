@@ -9,6 +9,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import schemas
@@ -122,3 +123,57 @@ def _payload(report: Path) -> str:
         '<script type="application/json" id="data">'
     )
     return page[start : page.index("</script>", start)].replace("<\\/", "</")
+
+
+def _canvas_pixels(page) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    png = page.locator("#viewer-canvas canvas").screenshot()
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+
+
+def test_a_hairstyle_opens_in_3d_and_turns(report):
+    """A click opens the hairstyle in the viewer (its files load only then); the canvas
+    shows the cards in colour, and a drag turns them."""
+    from playwright.sync_api import sync_playwright
+
+    first = json.loads(_payload(report))["gallery"][0]
+    assert (report / "view" / f"{first['id']}.js").stat().st_size > 1000
+    assert (report / "vendor" / "LICENSE").read_text().startswith("The MIT License")
+    seen: dict = {"errors": [], "requests": []}
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.on("console", lambda m: seen["errors"].append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: seen["errors"].append(str(e)))
+        page.on("request", lambda r: seen["requests"].append(r.url))
+        page.goto((report / "index.html").as_uri())
+        page.wait_for_load_state("load")
+        assert not any("/view/" in u or "three" in u for u in seen["requests"])
+        page.locator("#gallery figure").first.click()
+        page.wait_for_selector("#viewer.open #viewer-canvas canvas")
+        page.wait_for_timeout(300)
+        info = page.locator("#viewer-info").text_content()
+        assert first["id"] in info and f"{first['cards']} cards" in info
+        assert first["source"] in info and first["license"] in info
+        before = _canvas_pixels(page)
+        background = np.array([0xF4, 0xF4, 0xF2])
+        drawn = (np.abs(before - background).sum(-1) > 30).mean()
+        assert drawn > 0.01, drawn  # the hair covers part of the canvas
+        assert len({tuple(c) for c in before[::7, ::7].reshape(-1, 3)}) > 20  # many colours
+        box = page.locator("#viewer-canvas canvas").bounding_box()
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 200, y + 30, steps=10)
+        page.mouse.up()
+        page.wait_for_timeout(200)
+        after = _canvas_pixels(page)
+        assert (np.abs(after - before).sum(-1) > 30).mean() > 0.01  # it turned
+        page.click("#viewer-close")
+        assert not page.locator("#viewer").is_visible()
+        browser.close()
+    assert seen["errors"] == []
+    assert all(u.startswith("file://") for u in seen["requests"]), seen["requests"]

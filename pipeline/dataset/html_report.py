@@ -23,6 +23,10 @@ import schemas
 from pipeline.dataset import records as rec
 from pipeline.dataset.render import thumbnail
 from pipeline.dataset.statistics import collect, format_table, summarize, write_plots
+from pipeline.dataset.viewer import HTML as VIEWER_HTML
+from pipeline.dataset.viewer import SCRIPT as VIEWER_SCRIPT
+from pipeline.dataset.viewer import STYLE as VIEWER_STYLE
+from pipeline.dataset.viewer import VIEW_DIR, copy_vendor, view_script
 from pipeline.formats.provenance import TERMS_HEADER, terms_summary
 from pipeline.run.executor import map_tasks
 from pipeline.run.io import atomic_path, read_report, reset_dir
@@ -40,6 +44,8 @@ class ThumbTask:
     shard: str
     row_group: int
     out: str
+    #: the folder of the 3D view's files (``view/ID.js``)
+    views: str = ""
 
 
 def thumbs_part(task: ThumbTask) -> list[dict]:
@@ -53,6 +59,11 @@ def thumbs_part(task: ThumbTask) -> list[dict]:
         tmp = atomic_path(path)
         tmp.write_bytes(thumbnail(h))
         tmp.replace(path)
+        if task.views:
+            view = Path(task.views) / f"{h.ident.hairstyle_id}.js"
+            tmp = atomic_path(view)
+            tmp.write_text(view_script(h))
+            tmp.replace(view)
         entries.append(
             {
                 "id": h.ident.hairstyle_id,
@@ -124,6 +135,7 @@ pager('gallery', DATA.gallery, DATA.perPage, r => r.id + ' ' + r.source, rows =>
     cap.textContent = r.id + ' · ' + r.source + ' · ' + r.split + ' · ' + r.cards +
       ' cards · ' + r.points + ' points · ' + r.license;
     fig.append(img, cap);
+    fig.onclick = () => openView(r).catch(e => console.error(e.message));
     return fig;
   }));
 });
@@ -186,7 +198,7 @@ def render_page(
     )
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
-<title>AnimeHair dataset report</title><style>{STYLE}</style></head>
+<title>AnimeHair dataset report</title><style>{STYLE}{VIEWER_STYLE}</style></head>
 <body>
 <h1>AnimeHair dataset report</h1>
 <h2 id="summary">Summary</h2>{summary}
@@ -199,8 +211,9 @@ def render_page(
 <h2 id="rejected-title">Rejected files</h2>{pager.format(n="rejected")}
 <table><thead><tr><th>source</th><th>reason</th><th>stage</th><th>message</th></tr></thead>
 <tbody id="rejected-rows"></tbody></table>
+{VIEWER_HTML}
 <script type="application/json" id="data">{payload}</script>
-<script>{SCRIPT}</script>
+<script>{SCRIPT}{VIEWER_SCRIPT}</script>
 </body></html>
 """
 
@@ -213,8 +226,11 @@ def write_report_page(
     out = reset_dir(out)
     thumbs = out / THUMBS
     thumbs.mkdir()
+    views = out / VIEW_DIR
+    views.mkdir()
+    copy_vendor(out)
     tasks = [
-        ThumbTask(str(shard), g, str(thumbs))
+        ThumbTask(str(shard), g, str(thumbs), str(views))
         for shard in shard_files(root)
         for g in range(pq.ParquetFile(shard).num_row_groups)
     ]

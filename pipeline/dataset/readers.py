@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
+import pyarrow.parquet as pq
 
 import schemas
 from pipeline.dataset import records as rec
+from pipeline.run.errors import UserError, nearest
 from pipeline.run.layout import cloud_files, shard_files
 
 
@@ -32,7 +34,12 @@ def find_hairstyle(root: str | Path, hairstyle_id: str) -> rec.Hairstyle:
         hit = table.filter(pc.equal(table.column("hairstyle_id"), hairstyle_id))
         if hit.num_rows:
             return rec.hairstyles_from_table(hit)[0]
-    raise KeyError(f"hairstyle {hairstyle_id!r} is not in {root}")
+    ids = [
+        i
+        for p in shard_files(root)
+        for i in pq.read_table(p, columns=["hairstyle_id"]).column(0).to_pylist()
+    ]
+    raise UserError(f"no hairstyle {hairstyle_id!r} in {root}{nearest(hairstyle_id, ids)}")
 
 
 def find_clouds(cloud_dir: str | Path, hairstyle_ids) -> dict[str, np.ndarray]:

@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 
 import schemas
 from pipeline.dataset import arrow
+from pipeline.run.errors import existing_dir
 from pipeline.run.layout import report_path
 
 INPUT_SUFFIXES = (".vrm", ".glb", ".gltf")
@@ -128,7 +129,7 @@ def write_report(rows: Sequence[dict], stage_dir: str | Path) -> Path:
 
 def input_files(root: str | Path) -> list[str]:
     """Character files under ``root`` (relative POSIX paths, sorted)."""
-    root = Path(root)
+    root = existing_dir(root, "input folder")
     found = [
         p.relative_to(root).as_posix()
         for p in root.rglob("*")

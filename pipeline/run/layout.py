@@ -22,6 +22,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipeline.run.errors import UserError, existing_dir
+
 PARTS_DIR = "parts"
 REPORT_FILE = "report.parquet"
 METRICS_FILE = "metrics.json"
@@ -96,6 +98,15 @@ def shard_files(root: str | Path) -> list[Path]:
     root = Path(root)
     nested = sorted(shards_dir(root).glob("shard-*.parquet"))
     return nested or sorted(root.glob("shard-*.parquet"))
+
+
+def require_shards(path: str | Path) -> Path:
+    """``path`` as a shards root that holds shards, or a :class:`UserError` that says what
+    it holds instead."""
+    root = shards_root(existing_dir(path, "shards folder"))
+    if not shard_files(root):
+        raise UserError(f"{path} holds no shards (no {SHARDS_DIR}/*.parquet): build some first")
+    return root
 
 
 def shards_root(path: str | Path) -> Path:

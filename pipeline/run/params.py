@@ -18,12 +18,14 @@ from pathlib import Path
 
 import yaml
 
+from pipeline.run.errors import UserError, nearest
+
 #: the params file a command reads unless told otherwise (DVC runs in the project root)
 DEFAULT_PARAMS = Path("params.yaml")
 #: the project's own params file: every default lives there
 PROJECT_PARAMS = Path(__file__).resolve().parents[2] / "params.yaml"
 #: keys that name where an artifact goes, not what it holds (outside the params hash)
-PATH_KEYS = ("out", "metrics", "live")
+PATH_KEYS = ("out", "metrics", "live", "clock")
 #: libyaml's parser under PyYAML's safe constructors where PyYAML was built with it: the
 #: same values, several times faster, and every command reads params twice (the
 #: project's file, then the user's)
@@ -165,6 +167,8 @@ class ShardsParams:
     val_size: int
     #: grid of the geometry hash used for duplicates and splits (normalized units)
     hash_quantum: float
+    #: an official ``train_list.json``: files whose path holds a listed id go to train
+    train_list: str | None
 
 
 @dataclass(frozen=True)
@@ -196,6 +200,8 @@ class TrainParams:
     max_steps: int | None
     #: DVCLive folder (metrics and loss curves for `dvc plots show`)
     live: str
+    #: the run's seconds and tokens/s, outside every DVC output (they change run to run)
+    clock: str
 
 
 @dataclass(frozen=True)
@@ -207,6 +213,8 @@ class EvaluateParams:
     max_tokens: int
     temperature: float
     seed: int
+    #: the evaluation's seconds per hairstyle, outside every DVC output
+    clock: str
 
 
 @dataclass(frozen=True)
@@ -278,37 +286,91 @@ DATA_SECTIONS = (
 
 
 def _read(path: Path) -> dict:
-    raw = yaml.load(path.read_text(), Loader=YAML_LOADER) if path.exists() else None
+    try:
+        raw = yaml.load(path.read_text(), Loader=YAML_LOADER) if path.exists() else None
+    except yaml.YAMLError as exc:
+        raise UserError(f"{path}: not YAML ({str(exc).splitlines()[0]})") from None
     if raw is not None and not isinstance(raw, dict):
-        raise ValueError(f"{path}: a params file is a mapping of sections")
+        raise UserError(f"{path}: a params file is a mapping of sections")
     return raw or {}
 
 
 def _section(cls, name: str, defaults: dict, values: dict | None, where: Path):
     values = values or {}
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(values) - known
-    if unknown:
-        raise ValueError(f"{where}: unknown params in {name}: {sorted(unknown)}")
+    if not isinstance(values, dict):
+        raise UserError(f"{where}: section {name} is a mapping of params, not {values!r}")
+    known = [f.name for f in dataclasses.fields(cls)]
+    for key in values:
+        if key not in known:
+            raise UserError(
+                f"{where}: {name} has no param {key!r}{nearest(str(key), known)}; "
+                f"its params: {', '.join(known)}"
+            )
     merged = {**defaults, **values}
-    missing = known - set(merged)
+    missing = set(known) - set(merged)
     if missing:
         raise ValueError(f"{PROJECT_PARAMS}: section {name} lacks {sorted(missing)}")
-    return cls(**merged)
+    hints = typing.get_type_hints(cls)
+    for key in known:
+        _check(f"{where}: {name}.{key}", key, merged[key], hints[key])
+    try:
+        return cls(**merged)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"{where}: {name}: {exc}") from None
+
+
+#: ranges by key name: a share lies in [0, 1], a weight is not negative, a tolerance or
+#: a grid step is positive
+_RANGES = (
+    (lambda k: k.startswith(("share_", "bangs_")), lambda v: 0 <= v <= 1, "a share in [0, 1]"),
+    (lambda k: k.startswith("style_"), lambda v: v >= 0, "a weight >= 0"),
+    (lambda k: k.endswith(("tolerance", "quantum")), lambda v: v > 0, "a positive number"),
+)
+_KINDS = {float: "a number", int: "a whole number", str: "a string", bool: "true or false"}
+
+
+def _check(where: str, key: str, value, hint) -> None:
+    """A :class:`UserError` unless ``value`` is of the type ``hint`` and in its range."""
+    args = typing.get_args(hint)
+    if type(None) in args:  # X | None
+        if value is None:
+            return
+        hint = next(a for a in args if a is not type(None))
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise UserError(f"{where} must be a list of strings, got {value!r}")
+        return
+    ok = {
+        float: lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+        str: lambda v: isinstance(v, str),
+        bool: lambda v: isinstance(v, bool),
+    }[hint]
+    if not ok(value):
+        raise UserError(f"{where} must be {_KINDS[hint]}, got {value!r}")
+    for applies, inside, what in _RANGES:
+        if hint in (int, float) and applies(key) and not inside(value):
+            raise UserError(f"{where} must be {what}, got {value!r}")
 
 
 def load_params(path: str | Path = DEFAULT_PARAMS) -> Params:
-    """Read a params file over the project's defaults (:data:`PROJECT_PARAMS`)."""
+    """Read a params file over the project's defaults (:data:`PROJECT_PARAMS`); a bad
+    key, type or range is a :class:`UserError` naming it."""
     path = Path(path)
+    if path != DEFAULT_PARAMS and not path.is_file():
+        raise UserError(f"params file {path} does not exist")
     base = _read(PROJECT_PARAMS)
     raw = _read(path)
     kwargs = {
         name: _section(cls, name, base.get(name, {}), raw.get(name), path)
         for name, cls in typing.get_type_hints(Params).items()
     }
-    unknown = set(raw) - set(kwargs)
+    unknown = sorted(set(raw) - set(kwargs))
     if unknown:
-        raise ValueError(f"{path}: unknown sections {sorted(unknown)}")
+        raise UserError(
+            f"{path}: no section {unknown[0]!r}{nearest(str(unknown[0]), kwargs)}; "
+            f"sections: {', '.join(kwargs)}"
+        )
     return Params(**kwargs)
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.run.errors import stage_entry
 from pipeline.run.executor import map_tasks
 from pipeline.run.params import ExecutionParams, GatesParams, Params, SynthesizeParams, load_params
 from schemas import Reason, Status
@@ -30,10 +31,11 @@ from stages.synthesize.design import (
     HEAD_CENTER,
     HEAD_RADIUS,
     SKELETON,
+    CardDesign,
     Character,
-    design_hairstyle,
 )
-from stages.synthesize.styles import BANGS, STYLES
+from stages.synthesize.strands import Look
+from stages.synthesize.styles import BANGS, STYLES, design_style
 from stages.synthesize.terms import draw_terms
 from stages.synthesize.truth import PAPER_GATES, expected, guard_triangles
 from stages.synthesize.tubes import build_hair, uv_seam
@@ -77,6 +79,37 @@ def draw_style(rng, p: SynthesizeParams) -> tuple[str, str]:
             break
         u -= share
     return style, bangs
+
+
+def design_hairstyle(rng, scale: float, *, style: str, bangs: str) -> list[CardDesign]:
+    """The cards of a hairstyle of ``style`` (:mod:`.styles`), some bundled at a shared tip."""
+    look = Look(
+        spacing=rng.uniform(0.008, 0.012) * scale,
+        width=rng.uniform(0.02, 0.034) * scale,
+        thickness=rng.uniform(0.01, 0.018) * scale,
+        tri_share=float(rng.uniform(0.0, 0.5)),
+        volume=rng.uniform(0.004, 0.02) * scale,
+    )
+    designs = design_style(rng, style, bangs, scale, look)
+    # bundles: 2-4 cards converging on one shared apex tip
+    for b in range(int(rng.integers(1, 5))):
+        base = designs[int(rng.integers(len(designs)))]
+        if base.bundle >= 0 or len(base.points) < 12:
+            continue
+        base.width[-1] = base.thickness[-1] = 0.0
+        base.bundle = b
+        n = len(base.points)
+        tau = base.points[-1] - base.points[0]
+        side = np.cross(tau, [0.0, 1.0, 0.0])
+        side /= max(np.linalg.norm(side), 1e-9)
+        fade = (1.0 - np.linspace(0.0, 1.0, n))[:, None]
+        for m in range(int(rng.integers(1, 4))):
+            delta = (m + 1) * rng.uniform(0.012, 0.02) * scale * (1 if m % 2 else -1)
+            pts = base.points + fade * side * delta
+            designs.append(
+                CardDesign(pts, base.width.copy(), base.thickness.copy(), k=base.k, bundle=b)
+            )
+    return designs
 
 
 def design_character(rng, index: int, kind: Kind, p: SynthesizeParams) -> Character:
@@ -280,6 +313,7 @@ def synthesize(
     return rows
 
 
+@stage_entry("synthesize")
 def main(params: Params | None = None) -> None:
     params = params or load_params()
     out = Path(params.synthesize.out)

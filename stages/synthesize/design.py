@@ -1,7 +1,7 @@
 """The hairstyle design: a VRoid-like skeleton and cards as control points in metres.
 
-The cards come from the style grammar of :mod:`.styles`; some are bundled at a shared
-tip, as VRoid's are.
+The cards come from the style grammar of :mod:`.styles` (:func:`design_hairstyle` of the
+package puts them together).
 """
 
 from __future__ import annotations
@@ -63,37 +63,3 @@ class Character:
     vrm0: bool = False
     skinned: bool = False
     style: str = ""
-
-
-def design_hairstyle(rng, scale: float, *, style: str, bangs: str) -> list[CardDesign]:
-    """The cards of a hairstyle of ``style`` (:mod:`.styles`), some bundled at a shared tip."""
-    from stages.synthesize.strands import Look
-    from stages.synthesize.styles import design_style
-
-    look = Look(
-        spacing=rng.uniform(0.008, 0.012) * scale,
-        width=rng.uniform(0.02, 0.034) * scale,
-        thickness=rng.uniform(0.01, 0.018) * scale,
-        tri_share=float(rng.uniform(0.0, 0.5)),
-        volume=rng.uniform(0.004, 0.02) * scale,
-    )
-    designs = design_style(rng, style, bangs, scale, look)
-    # bundles: 2-4 cards converging on one shared apex tip
-    for b in range(int(rng.integers(1, 5))):
-        base = designs[int(rng.integers(len(designs)))]
-        if base.bundle >= 0 or len(base.points) < 12:
-            continue
-        base.width[-1] = base.thickness[-1] = 0.0
-        base.bundle = b
-        n = len(base.points)
-        tau = base.points[-1] - base.points[0]
-        side = np.cross(tau, [0.0, 1.0, 0.0])
-        side /= max(np.linalg.norm(side), 1e-9)
-        fade = (1.0 - np.linspace(0.0, 1.0, n))[:, None]
-        for m in range(int(rng.integers(1, 4))):
-            delta = (m + 1) * rng.uniform(0.012, 0.02) * scale * (1 if m % 2 else -1)
-            pts = base.points + fade * side * delta
-            designs.append(
-                CardDesign(pts, base.width.copy(), base.thickness.copy(), k=base.k, bundle=b)
-            )
-    return designs

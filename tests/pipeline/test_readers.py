@@ -7,6 +7,7 @@ import pytest
 
 import schemas
 from pipeline.dataset.readers import find_cloud, find_clouds
+from pipeline.run.errors import UserError
 from pipeline.run.layout import POINTCLOUDS_DIR, cloud_files
 
 
@@ -25,5 +26,5 @@ def test_find_clouds_gives_each_id_its_stored_points_and_normals(built):
         )
         np.testing.assert_array_equal(got[hid], want)
         np.testing.assert_array_equal(find_cloud(built / POINTCLOUDS_DIR, hid), want)
-    with pytest.raises(KeyError, match="nope"):
+    with pytest.raises(UserError, match="no hairstyle 'nope'"):
         find_clouds(built / POINTCLOUDS_DIR, [ids[0], "nope"])
