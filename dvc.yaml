@@ -11,6 +11,7 @@ stages:
     - pipeline/geometry/frames.py
     - pipeline/geometry/libm.py
     - pipeline/geometry/shapes.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/params.py
     - schemas/__init__.py
@@ -51,6 +52,7 @@ stages:
     - pipeline/formats/gltf.py
     - pipeline/formats/provenance.py
     - pipeline/run/claims.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -83,6 +85,7 @@ stages:
     - pipeline/geometry/arrays.py
     - pipeline/geometry/near.py
     - pipeline/run/claims.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -104,6 +107,7 @@ stages:
     - pipeline/formats/provenance.py
     - pipeline/geometry/arrays.py
     - pipeline/run/claims.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -124,6 +128,7 @@ stages:
     - pipeline/geometry/fusion.py
     - pipeline/geometry/rings.py
     - pipeline/run/claims.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -145,6 +150,7 @@ stages:
     - pipeline/geometry/arrays.py
     - pipeline/geometry/shapes.py
     - pipeline/run/claims.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -168,6 +174,7 @@ stages:
     - pipeline/geometry/arrays.py
     - pipeline/geometry/shapes.py
     - pipeline/run/claims.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -188,6 +195,7 @@ stages:
     - pipeline/geometry/frames.py
     - pipeline/geometry/shapes.py
     - pipeline/run/claims.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -210,6 +218,7 @@ stages:
     - pipeline/dataset/statistics.py
     - pipeline/formats/provenance.py
     - pipeline/geometry/arrays.py
+    - pipeline/run/errors.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
@@ -258,6 +267,7 @@ stages:
     - pipeline/geometry/frames.py
     - pipeline/geometry/libm.py
     - pipeline/geometry/surface.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -277,6 +287,7 @@ stages:
     - pipeline/dataset/render.py
     - pipeline/dataset/statistics.py
     - pipeline/geometry/arrays.py
+    - pipeline/run/errors.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
@@ -293,12 +304,20 @@ stages:
     cmd: python -m stages.report
     deps:
     - pipeline/dataset/arrow.py
+    - pipeline/dataset/export.py
     - pipeline/dataset/html_report.py
     - pipeline/dataset/records.py
     - pipeline/dataset/render.py
     - pipeline/dataset/statistics.py
+    - pipeline/dataset/vendor/
+    - pipeline/dataset/viewer.py
     - pipeline/formats/provenance.py
     - pipeline/geometry/arrays.py
+    - pipeline/geometry/cards.py
+    - pipeline/geometry/frames.py
+    - pipeline/geometry/libm.py
+    - pipeline/geometry/shapes.py
+    - pipeline/run/errors.py
     - pipeline/run/executor.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
@@ -315,6 +334,7 @@ stages:
     - pipeline/dataset/arrow.py
     - pipeline/dataset/records.py
     - pipeline/formats/provenance.py
+    - pipeline/run/errors.py
     - pipeline/run/layout.py
     - pipeline/run/params.py
     - schemas/__init__.py
@@ -349,6 +369,7 @@ stages:
     - pipeline/geometry/libm.py
     - pipeline/geometry/shapes.py
     - pipeline/geometry/surface.py
+    - pipeline/run/errors.py
     - pipeline/run/io.py
     - pipeline/run/layout.py
     - pipeline/run/params.py

@@ -58,7 +58,7 @@ def find_clouds(cloud_dir: str | Path, hairstyle_ids) -> dict[str, np.ndarray]:
             nrm = np.asarray(normals[i].values).reshape(-1, 3)
             out[hid] = np.concatenate([pts, nrm], axis=1)
     if missing := wanted - out.keys():
-        raise KeyError(f"no point cloud for {sorted(missing)!r} in {cloud_dir}")
+        raise UserError(f"no point cloud for {sorted(missing)!r} in {cloud_dir}")
     return out
 
 

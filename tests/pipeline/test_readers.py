@@ -26,5 +26,5 @@ def test_find_clouds_gives_each_id_its_stored_points_and_normals(built):
         )
         np.testing.assert_array_equal(got[hid], want)
         np.testing.assert_array_equal(find_cloud(built / POINTCLOUDS_DIR, hid), want)
-    with pytest.raises(UserError, match="no hairstyle 'nope'"):
+    with pytest.raises(UserError, match=r"no point cloud for \['nope'\]"):
         find_clouds(built / POINTCLOUDS_DIR, [ids[0], "nope"])
