@@ -2,6 +2,7 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+THREE := node_modules/three/build/three.min.js
 
 .PHONY: repro test install libusb chromium clean-venv gpu-wheels
 
@@ -20,6 +21,11 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+# The HTML report's 3D view: three.js from the npm registry, as package-lock.json pins it.
+$(THREE): package-lock.json
+	npm ci --no-audit --no-fund --silent
+	touch $@
+
 # The HTML report's browser test drives the Debian chromium package.
 chromium:
 	@command -v chromium >/dev/null || \
@@ -29,7 +35,7 @@ chromium:
 # an editable project, and where PYTHONDONTWRITEBYTECODE is set (as on this machine kind)
 # every process (each DVC stage, Dask worker and test subprocess) compiled them again.
 # Only changed files are rewritten.
-install: libusb $(STAMP)
+install: libusb $(STAMP) $(THREE)
 	$(PY) -m compileall -q -j 0 animehair pipeline stages schemas model benchmarks >/dev/null
 
 repro: install

@@ -309,7 +309,7 @@ stages:
     - pipeline/dataset/records.py
     - pipeline/dataset/render.py
     - pipeline/dataset/statistics.py
-    - pipeline/dataset/vendor/
+    - package-lock.json
     - pipeline/dataset/viewer.py
     - pipeline/formats/provenance.py
     - pipeline/geometry/arrays.py

@@ -15,6 +15,7 @@ rejected as ``unreadable`` with its reason.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import tempfile
 from pathlib import Path
@@ -33,6 +34,8 @@ from schemas import CardShape, NormSource, Reason, Status
 #: the official hair file and point cloud of one hairstyle
 HAIR_JSON, HAIR_PLY = "hair.json", "hair_reform.ply"
 SPLITS = ("train", "val", "test")
+#: hairstyles held at once, both ways
+BATCH = 256
 
 
 def export_charm(shards: str | Path, out: str | Path, clouds: str | Path | None = None) -> dict:
@@ -43,15 +46,19 @@ def export_charm(shards: str | Path, out: str | Path, clouds: str | Path | None 
     out.mkdir(parents=True, exist_ok=True)
     cloud_dir = Path(clouds) if clouds else default_clouds(shards)
     lists: dict[str, list[str]] = {s: [] for s in SPLITS}
-    for h in iter_hairstyles(shards):
-        folder = out / h.ident.hairstyle_id
-        folder.mkdir(exist_ok=True)
-        ends = np.cumsum(h.card_length)[:-1]
-        rows = np.column_stack([h.points, h.width, h.thickness]).astype(np.float32)
-        _write_json(folder / HAIR_JSON, hair_json(np.split(rows, ends)))
-        cloud = find_clouds(cloud_dir, [h.ident.hairstyle_id])[h.ident.hairstyle_id]
-        write_cloud(folder / HAIR_PLY, cloud[:, :3], cloud[:, 3:])
-        lists.setdefault(h.split, []).append(h.ident.hairstyle_id)
+    # a batch of hairstyles at a time: their clouds in one pass over the cloud files
+    hairstyles = iter_hairstyles(shards)
+    while batch := list(itertools.islice(hairstyles, BATCH)):
+        clouds_of = find_clouds(cloud_dir, [h.ident.hairstyle_id for h in batch])
+        for h in batch:
+            folder = out / h.ident.hairstyle_id
+            folder.mkdir(exist_ok=True)
+            ends = np.cumsum(h.card_length)[:-1]
+            rows = np.column_stack([h.points, h.width, h.thickness]).astype(np.float32)
+            _write_json(folder / HAIR_JSON, hair_json(np.split(rows, ends)))
+            cloud = clouds_of[h.ident.hairstyle_id]
+            write_cloud(folder / HAIR_PLY, cloud[:, :3], cloud[:, 3:])
+            lists.setdefault(h.split, []).append(h.ident.hairstyle_id)
     for split, ids in lists.items():
         _write_json(out / f"{split}_list.json", ids)
     return {s: len(ids) for s, ids in lists.items()}
@@ -106,29 +113,31 @@ def import_charm(folder: str | Path, out: str | Path, params: Params) -> dict:
 
     folder = Path(folder)
     files = sorted(p for p in folder.rglob(HAIR_JSON) if p.is_file())
-    accepted, report = [], []
-    for path in files:
-        source = path.relative_to(folder).as_posix()
-        data = path.read_bytes()
-        try:
-            accepted.append(read_hair_json(data, source))
-        except (ValueError, TypeError, AttributeError) as exc:
-            sha = hashlib.sha256(data).hexdigest()
-            ident = rec.placeholder_identity(source, sha)
-            report.append(
-                rec.report_row(
-                    ident,
-                    status=Status.REJECTED,
-                    reason=Reason.UNREADABLE,
-                    stage="import",
-                    message=str(exc),
-                    stats=rec.empty_stats(),
-                )
-            )
     with tempfile.TemporaryDirectory() as tmp:
         stage = Path(tmp)
-        if accepted:
-            table = rec.hairstyles_to_table(accepted, schema=schemas.PARAMETERIZED_SCHEMA)
-            write_table(table, part_path(stage, 0))
+        report: list[dict] = []
+        # a part of BATCH hairstyles at a time, as the stages write them
+        for n, start in enumerate(range(0, len(files), BATCH)):
+            accepted = []
+            for path in files[start : start + BATCH]:
+                source = path.relative_to(folder).as_posix()
+                data = path.read_bytes()
+                try:
+                    accepted.append(read_hair_json(data, source))
+                except (ValueError, TypeError, AttributeError) as exc:
+                    ident = rec.placeholder_identity(source, hashlib.sha256(data).hexdigest())
+                    report.append(
+                        rec.report_row(
+                            ident,
+                            status=Status.REJECTED,
+                            reason=Reason.UNREADABLE,
+                            stage="import",
+                            message=str(exc),
+                            stats=rec.empty_stats(),
+                        )
+                    )
+            if accepted:
+                table = rec.hairstyles_to_table(accepted, schema=schemas.PARAMETERIZED_SCHEMA)
+                write_table(table, part_path(stage, n))
         write_report(report, stage)
         return build_shards(stage, out, params)

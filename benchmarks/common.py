@@ -32,7 +32,8 @@ def source_version(*folders: str) -> str:
 
 def copy_project(dst: Path) -> Path:
     """A copy of the repository's tracked files without the outputs ``dvc repro`` makes
-    (metrics, plots, the lock), for tests that run DVC on a project of their own."""
+    (metrics, plots, the lock), for tests that run DVC on a project of their own; the
+    installed ``node_modules`` (the report's three.js) is linked, not copied."""
     files = subprocess.run(
         ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
     ).stdout.split()
@@ -41,6 +42,8 @@ def copy_project(dst: Path) -> Path:
             continue
         (dst / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(REPO / rel, dst / rel)
+    if (REPO / "node_modules").is_dir():  # installed, like the venv: the report's three.js
+        (dst / "node_modules").symlink_to(REPO / "node_modules")
     return dst
 
 

@@ -47,19 +47,11 @@ class Generated:
 
     def strands(self) -> list[np.ndarray]:
         """(n, 5) control points of each strand (x, y, z, width, thickness), split at MOS."""
-        rows = np.column_stack([self.translation, self.width, self.thickness])
-        keep = self.not_eos
-        out, cur = [], []
-        for row, mos in zip(rows[keep], self.mos[keep], strict=True):
-            if mos:
-                if cur:
-                    out.append(np.array(cur))
-                cur = []
-            else:
-                cur.append(row)
-        if cur:
-            out.append(np.array(cur))
-        return out
+        rows = np.column_stack([self.translation, self.width, self.thickness])[self.not_eos]
+        mos = self.mos[self.not_eos]
+        # the points between consecutive MOS rows, empty runs left out
+        pieces = np.split(rows, np.flatnonzero(mos))
+        return [p[1:] if i else p for i, p in enumerate(pieces) if len(p) > (1 if i else 0)]
 
 
 def _pick(logits: torch.Tensor, temperature: float, generator) -> torch.Tensor:

@@ -10,8 +10,9 @@ the two, so the weld is not by distance:
    by ufuncs, so copies stay copies in any frame; -0.0 counts as 0.0);
 2. a seam whose two sides lie in nodes of different transforms (float noise apart) is
    stitched where it is still open: a boundary edge (one face) of one transform's
-   vertices is welded onto the one boundary edge of another's that runs back along it,
-   both ends within ``merge.seam_tolerance`` (file units: metres in glTF). Within one
+   vertices is welded onto the nearest boundary edge of another's that runs back along
+   it, both ends within ``merge.seam_tolerance`` (file units: metres in glTF), when
+   each is the other's nearest. Within one
    transform distinct bits are distinct points, and a closed card has no boundary
    edge, so nothing is ever welded onto it, however close another card comes.
 
@@ -38,7 +39,10 @@ import schemas
 from pipeline.dataset import records as rec
 from pipeline.dataset.records import HairMesh, Rejected, with_stats
 from pipeline.geometry.arrays import (
+    card_offsets,
+    edge_keys,
     least_in_component,
+    pair_keys,
     rank_by_first,
     run_ids,
     run_starts,
@@ -74,9 +78,8 @@ def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # adding 0.0 turns -0.0 into 0.0 and changes no other value
     cols = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T) + 0.0
     x, y, z = cols.view(np.uint64)
-    h = (
-        x * HASH_MIX[0] + y * HASH_MIX[1] + z * HASH_MIX[2]
-    )  # wraps modulo 2^64: a hash of the 24 bytes
+    # wraps modulo 2^64: a hash of the 24 bytes
+    h = x * HASH_MIX[0] + y * HASH_MIX[1] + z * HASH_MIX[2]
     # the hash's top bits, small enough to sort packed with the index (sort_by_key): equal
     # vertices end up in one run, led by their least index
     order, _ = sort_by_key((h >> np.uint64(64 - HASH_BITS)).astype(np.int64))
@@ -93,11 +96,6 @@ def exact_groups(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     group = np.empty(n, dtype=np.int64)
     group[order] = rank[run_ids(new)]
     return np.flatnonzero(is_head), group
-
-
-def _edge_keys(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
-    """One int64 key per undirected edge a - b over ``n`` vertices."""
-    return np.minimum(a, b) * n + np.maximum(a, b)
 
 
 def seam_pairs(
@@ -141,13 +139,13 @@ def seam_pairs(
     fsel = faces[involved[faces].any(axis=1)]
     f0, f1, f2 = np.ascontiguousarray(fsel.T)
     src, dst = np.concatenate([f0, f1, f2]), np.concatenate([f1, f2, f0])
-    _, edge, uses = np.unique(_edge_keys(src, dst, n), return_inverse=True, return_counts=True)
+    _, edge, uses = np.unique(edge_keys(f0, f1, f2, n), return_inverse=True, return_counts=True)
     boundary = uses[edge.ravel()] == 1
     bs, bd = src[boundary], dst[boundary]
     # half-edges grouped by the vertex they end at / start at
     by_end, by_start = np.argsort(bd, kind="stable"), np.argsort(bs, kind="stable")
     in_deg, out_deg = np.bincount(bd, minlength=n), np.bincount(bs, minlength=n)
-    end0, start0 = np.cumsum(in_deg) - in_deg, np.cumsum(out_deg) - out_deg
+    end0, start0 = card_offsets(in_deg), card_offsets(out_deg)
     # ordered near pairs (b, c), both ways round, and every half-edge into b with every
     # one out of c (a vertex on more than MAX_STITCH_FAN boundary edges is left open)
     b, c = np.concatenate([near[:, 0], near[:, 1]]), np.concatenate([near[:, 1], near[:, 0]])
@@ -155,12 +153,12 @@ def seam_pairs(
     b, c = b[ok], c[ok]
     per = in_deg[b] * out_deg[c]
     pair_of = np.repeat(np.arange(len(b)), per)
-    k = np.arange(int(per.sum())) - np.repeat(np.cumsum(per) - per, per)
+    k = np.arange(int(per.sum())) - np.repeat(card_offsets(per), per)
     h1 = by_end[end0[b[pair_of]] + k // out_deg[c[pair_of]]]
     h2 = by_start[start0[c[pair_of]] + k % out_deg[c[pair_of]]]
     a, d = bs[h1], bd[h2]
-    near_keys = np.sort(_edge_keys(near[:, 0], near[:, 1], n))
-    ad = _edge_keys(a, d, n)
+    near_keys = np.sort(pair_keys(near[:, 0], near[:, 1], n))
+    ad = pair_keys(a, d, n)
     j = np.minimum(np.searchsorted(near_keys, ad), len(near_keys) - 1)
     match = ((a == d) | (near_keys[j] == ad)) & (h1 != h2)
     h1, h2 = h1[match], h2[match]
@@ -174,7 +172,7 @@ def seam_pairs(
     both_h, both_o = np.concatenate([h1, h2]), np.concatenate([h2, h1])
     both_gap = np.concatenate([gap, gap])
     order = np.lexsort((both_o, both_gap, both_h))  # by half-edge, then gap, then partner
-    first = order[np.r_[True, both_h[order][1:] != both_h[order][:-1]]]
+    first = order[run_starts(both_h[order])]
     best = np.full(h, -1, dtype=np.int64)
     best[both_h[first]] = both_o[first]
     lo = np.flatnonzero(best >= 0)

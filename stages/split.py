@@ -14,7 +14,7 @@ from scipy.sparse.csgraph import connected_components
 import schemas
 from pipeline.dataset import records as rec
 from pipeline.dataset.records import Components, HairMesh, with_stats
-from pipeline.geometry.arrays import rank_by_first, sort_by_key, stable_order
+from pipeline.geometry.arrays import edge_keys, rank_by_first, sort_by_key, stable_order
 from pipeline.run.errors import stage_entry
 from pipeline.run.params import SplitParams
 from pipeline.run.runner import StageSpec, run_stage
@@ -42,9 +42,7 @@ def face_components(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.
     base = max(int(n_vertices), int(max(f0.max(), f1.max(), f2.max())) + 1)
     # one int64 key per undirected edge, edges 01, 12, 20 of every face in turn: half
     # edge h belongs to face h % m
-    keys = np.concatenate(
-        [np.minimum(a, b) * base + np.maximum(a, b) for a, b in ((f0, f1), (f1, f2), (f2, f0))]
-    )
+    keys = edge_keys(f0, f1, f2, base)
     order, ks = sort_by_key(keys)
     starts = np.flatnonzero(np.concatenate(([True], ks[1:] != ks[:-1])))  # runs of one edge
     ends = np.append(starts[1:], len(ks))

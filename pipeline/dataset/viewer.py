@@ -1,8 +1,9 @@
 """The report's 3D view: one hairstyle's mesh, turned and zoomed in the browser.
 
 A click on a gallery entry loads three files, and only then: three.js and its orbit
-controls (vendored from npm, ``three@0.147.0``, the last release with a build that runs
-from ``file://`` without a server; MIT, its licence beside it) and ``view/ID.js``, the
+controls (``three@0.147.0`` from npm, pinned in ``package-lock.json`` and installed by
+``make install``: the last release with a build that runs from ``file://`` without a
+server; MIT, its licence copied beside them) and ``view/ID.js``, the
 hairstyle's card rings as the data path rebuilds them (``build_mesh``: the same mesh as
 the thumbnails and ``animehair mesh``), 16-bit positions in base64 from which the page
 joins the triangles, one colour per card as in the thumbnails. The page's first screen
@@ -21,10 +22,18 @@ import numpy as np
 from pipeline.dataset import records as rec
 from pipeline.dataset.export import hairstyle_mesh
 from pipeline.dataset.render import card_colors
+from pipeline.run.errors import UserError
 
 VIEW_DIR = "view"
 VENDOR_DIR = "vendor"
-THREE = Path(__file__).parent / "vendor" / "three-0.147.0"
+#: where ``npm ci`` puts three.js: the project's node_modules
+THREE = Path(__file__).resolve().parents[2] / "node_modules" / "three"
+#: the files the page loads (and the licence), by their name in the report's vendor/
+THREE_FILES = {
+    "three.min.js": "build/three.min.js",
+    "OrbitControls.js": "examples/js/controls/OrbitControls.js",
+    "LICENSE": "LICENSE",
+}
 #: positions are stored as round(x * QUANTUM) in int16: 1/60000 of the unit box
 QUANTUM = 60000.0
 
@@ -55,10 +64,12 @@ def view_script(h: rec.Hairstyle) -> str:
 
 def copy_vendor(out: Path) -> None:
     """three.js, its orbit controls and their licence into ``out/vendor``."""
+    if not (THREE / THREE_FILES["three.min.js"]).is_file():
+        raise UserError(f"the report's 3D view needs three.js in {THREE}: run `make install`")
     dst = out / VENDOR_DIR
     dst.mkdir(exist_ok=True)
-    for name in ("three.min.js", "OrbitControls.js", "LICENSE"):
-        shutil.copyfile(THREE / name, dst / name)
+    for name, src in THREE_FILES.items():
+        shutil.copyfile(THREE / src, dst / name)
 
 
 STYLE = """

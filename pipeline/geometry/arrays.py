@@ -136,6 +136,24 @@ def rank_by_first(labels: np.ndarray) -> np.ndarray:
     return rank[dense]
 
 
+def pair_keys(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """One int64 key per unordered pair a - b of indices below ``n``."""
+    return np.minimum(a, b) * n + np.maximum(a, b)
+
+
+def edge_keys(f0: np.ndarray, f1: np.ndarray, f2: np.ndarray, n: int) -> np.ndarray:
+    """One int64 key per undirected edge of every face: edges 01, 12, 20 of all faces in
+    turn, so half-edge h belongs to face h % m; ``n`` bounds the vertex indices.
+
+    Worked values: faces [[0, 1, 2]], n 3 -> [0*3+1, 1*3+2, 0*3+2] = [1, 5, 2].
+
+    Returns
+    -------
+    keys : (3m,) int64
+    """
+    return np.concatenate([pair_keys(a, b, n) for a, b in ((f0, f1), (f1, f2), (f2, f0))])
+
+
 def card_index(lengths: np.ndarray) -> np.ndarray:
     """Card of each point.
 

@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from pipeline.geometry.arrays import run_starts, sort_by_key
+from pipeline.geometry.arrays import edge_keys, run_starts, sort_by_key
 
 #: faces round an edge of a closed tube
 MANIFOLD_USES = 2
@@ -45,10 +45,7 @@ def fused_components(
     m = len(f)
     f0, f1, f2 = np.ascontiguousarray(f.T)
     base = int(f.max()) + 1
-    keys = np.concatenate(
-        [np.minimum(a, b) * base + np.maximum(a, b) for a, b in ((f0, f1), (f1, f2), (f2, f0))]
-    )
-    order, ks = sort_by_key(keys)
+    order, ks = sort_by_key(edge_keys(f0, f1, f2, base))
     starts = run_starts(ks)
     uses = np.diff(np.append(starts, len(ks)))
     if not (uses > MANIFOLD_USES).any():
