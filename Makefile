@@ -50,7 +50,9 @@ clean-venv:
 
 # Wheels the GPU machine's image lacks (Python 3.12), for benchmarks/gpu_run.sh: carry .whl.
 GPU_WHEELS := trimesh==5.2.5 dask==2026.11.0 distributed==2026.11.0 partd==1.4.2 \
-  locket==1.0.0 tblib==3.2.2 zict==3.0.0 tornado==6.6.2
+  locket==1.0.0 tblib==3.2.2 zict==3.0.0 tornado==6.6.2 x-transformers==2.7.6 \
+  gateloop-transformer==0.2.5 einx==0.4.3 frozendict==2.5.1 loguru==0.8.0 \
+  rotary-embedding-torch==0.9.2
 gpu-wheels: | $(PY)
 	grep -qx '/.whl/' .git/info/exclude || echo '/.whl/' >> .git/info/exclude
 	$(PY) -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \

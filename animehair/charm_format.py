@@ -40,7 +40,8 @@ BATCH = 256
 
 def export_charm(shards: str | Path, out: str | Path, clouds: str | Path | None = None) -> dict:
     """Write every hairstyle of ``shards`` in the official format; returns counts by split."""
-    from model.charm_io import hair_json, write_cloud
+    from model.charm_io import hair_json
+    from model.charm_ply import write_cloud
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -88,7 +88,8 @@ def sample_official(args) -> int:
     """The released CHARM checkpoint through the official network and rules: greedy by
     default, a ``hair_reform.ply`` in, the official ``hair.json`` (or a mesh) out."""
     from model.charm_generate import generate as generate_official
-    from model.charm_io import hair_json, load_network, read_cloud
+    from model.charm_io import hair_json, load_network
+    from model.charm_ply import read_cloud
 
     if not args.pointcloud or Path(args.pointcloud).suffix.lower() != ".ply":
         raise SystemExit("animehair sample: the official network reads --pointcloud FILE.ply")

@@ -56,23 +56,29 @@ def step_flops(cfg, data: Path, device: torch.device) -> tuple[float, int]:
     a fresh model on real batches, and the point tokens in them."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    from model.data import ShardDataset, bucketed
-    from model.network import HairTransformer
-    from model.train import autocast, loss_weights
+    from model import checkpoint
+    from model.data import ShardDataset, bucketed, collate_for
+    from model.train import autocast, objective
     from pipeline.run.layout import POINTCLOUDS_DIR
 
-    model = HairTransformer(cfg.model).to(device)
+    model = checkpoint.build(cfg.model).to(device)
     ds = ShardDataset.of_model(data, data / POINTCLOUDS_DIR, cfg.model, "train")
-    it = bucketed(iter(ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=0)
+    it = bucketed(
+        iter(ds),
+        batch_size=cfg.batch_size,
+        bucket_size=cfg.bucket_size,
+        seed=0,
+        collate=collate_for(cfg.model),
+    )
     flops, tokens = 0.0, 0
     for _ in range(cfg.grad_accum):
         batch = next(it).to(device)
         counter = FlopCounterMode(display=False)
         with counter, autocast(device, cfg.precision):
-            _, loss = model(batch, loss_weights(cfg))
+            loss, _ = objective(model, batch, cfg)
             loss.backward()
         flops += counter.get_total_flops()
-        tokens += int((batch.kind == 1).sum())
+        tokens += batch.n_points
     return flops, tokens
 
 
@@ -80,7 +86,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=2000, help="characters to synthesize")
     ap.add_argument("--minutes", type=float, default=6.0, help="training wall clock")
-    ap.add_argument("--preset", default="gpu_large")
+    ap.add_argument("--preset", default="charm_large")
     ap.add_argument("--tests", type=int, default=20)
     ap.add_argument("--workers", type=int, default=0, help="Dask workers (0: one per core)")
     ap.add_argument("--max-tokens", type=int, default=8192, help="sampling budget per sequence")

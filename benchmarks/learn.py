@@ -49,33 +49,47 @@ import torch
 from animehair.build import build, reference_surface
 from benchmarks.common import CACHE, REAL_VROID, REPO, corpus, in_process, parser, source_version
 from model import checkpoint
+from model.charm_config import PIECEWISE, CharmConfig
+from model.charm_data import charm_levels
 from model.config import load_config
-from model.data import ShardDataset, bucketed
+from model.data import ShardDataset, bucketed, collate_for
 from model.evaluate import EvalConfig, evaluate
+from model.history import read_history
 from model.sample import SampleConfig
 from model.tokenizer import encode_points
-from model.train import evaluate_loss, read_history, train
+from model.train import evaluate_loss, train
 from pipeline.dataset.readers import iter_hairstyles
 from pipeline.run.io import input_files
 from pipeline.run.layout import POINTCLOUDS_DIR, metrics_path, model_path
 from pipeline.run.params import default_params
 
 
-def unigram_ce(root: Path, tok) -> float:
+def unigram_ce(root: Path, model) -> float:
     """Cross-entropy of the validation points under the training split's per-attribute
-    level frequencies (add-one smoothed), summed over the five attributes."""
-    counts = [np.ones(n) for n in tok.n_levels]
+    level frequencies (add-one smoothed), summed over the five attributes; the levels
+    are those of the model config's family (its tokenizer, or the official bins)."""
+    levels_of, sizes = _levels(model)
+    counts = [np.ones(n) for n in sizes]
     for h in iter_hairstyles(root, split="train"):
-        lv = encode_points(h.points, h.width, h.thickness, tok)
+        lv = levels_of(h)
         for a in range(5):
             counts[a] += np.bincount(lv[:, a], minlength=len(counts[a]))
     logp = [np.log(c / c.sum()) for c in counts]
     total, n = 0.0, 0
     for h in iter_hairstyles(root, split="val"):
-        lv = encode_points(h.points, h.width, h.thickness, tok)
+        lv = levels_of(h)
         total += sum(float(logp[a][lv[:, a]].sum()) for a in range(5))
         n += len(lv)
     return -total / max(n, 1)
+
+
+def _levels(model):
+    """(hairstyle -> (P, 5) levels, the five attributes' level counts) of a model config."""
+    if isinstance(model, CharmConfig):
+        sizes = [getattr(model, name).n_levels for name in PIECEWISE]
+        return (lambda h: charm_levels(h, model)), sizes
+    tok = model.tokenizer
+    return (lambda h: encode_points(h.points, h.width, h.thickness, tok)), list(tok.n_levels)
 
 
 def val_ce(ckpt: Path, root: Path, *, shuffled: bool = False) -> float:
@@ -91,7 +105,15 @@ def val_ce(ckpt: Path, root: Path, *, shuffled: bool = False) -> float:
     if shuffled:
         clouds = [s.cloud for s in samples[1:] + samples[:1]]
         samples = [dataclasses.replace(s, cloud=c) for s, c in zip(samples, clouds, strict=True)]
-    batches = list(bucketed(iter(samples), batch_size=cfg.batch_size, bucket_size=10**6, seed=0))
+    batches = list(
+        bucketed(
+            iter(samples),
+            batch_size=cfg.batch_size,
+            bucket_size=10**6,
+            seed=0,
+            collate=collate_for(cfg.model),
+        )
+    )
     return evaluate_loss(model, batches, cfg, torch.device("cpu"))["ce"]
 
 
@@ -124,6 +146,8 @@ CANDIDATES = {
     "greedy, no copy rule": {"copy_points": 0},
     "greedy, roots drawn at 0.7": {"root_temperature": 0.7},
 }
+#: the official network's sampler has no such variants: greedy, as its infer.py
+CHARM_CANDIDATES = {"greedy": {}}
 
 
 #: the metrics scored here: EMD and the card-level variants (the evaluate stage's, and
@@ -136,7 +160,9 @@ def judge(ckpt: Path, data: Path, root: Path, params, args, scratch: Path) -> di
     once with them; returns both evaluations and the choice."""
     reference = reference_surface(root, params)
     on_val = {}
-    for name, over in CANDIDATES.items():
+    charm = checkpoint.read_metadata(ckpt).get("family") == "charm"
+    candidates = CHARM_CANDIDATES if charm else CANDIDATES
+    for name, over in candidates.items():
         sample = dataclasses.replace(SampleConfig(temperature=0.0), **over)
         ev = evaluate(
             ckpt,
@@ -150,7 +176,7 @@ def judge(ckpt: Path, data: Path, root: Path, params, args, scratch: Path) -> di
         )
         on_val[name] = ev["model"]["chamfer"]["median"]
     chosen = min(on_val, key=on_val.get)
-    sample = dataclasses.replace(SampleConfig(temperature=0.0), **CANDIDATES[chosen])
+    sample = dataclasses.replace(SampleConfig(temperature=0.0), **candidates[chosen])
     t0 = time.perf_counter()
     test = evaluate(
         ckpt,
@@ -302,7 +328,7 @@ def main() -> None:
             )
             marker.write_text(json.dumps(trained_as))
         ckpt = model_path(out)
-        unigram = unigram_ce(data, cfg.model.tokenizer)
+        unigram = unigram_ce(data, cfg.model)
         vce, vce_shuffled = val_ce(ckpt, data), val_ce(ckpt, data, shuffled=True)
         scratch = CACHE / f"learn-eval-seed{seed}"
         judged = judge(ckpt, data, root, params, args, scratch)

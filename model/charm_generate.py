@@ -145,3 +145,21 @@ def generate(
     thickness = np.array([r[2] for r in rows], dtype=np.float32)
     translation[~not_eos], width[~not_eos], thickness[~not_eos] = -1.0, -1.0, -1.0
     return Generated(translation, width, thickness, np.array([r[3] for r in rows]), not_eos, log)
+
+
+def as_generated(g: Generated):
+    """The :class:`model.sample.Generated` of a CHARM generation (its strands as cards),
+    to be scored and meshed as this project's are."""
+    from model.sample import Generated as Cards
+
+    strands = g.strands()
+    rows = np.concatenate(strands) if strands else np.zeros((0, 5), np.float32)
+    return Cards(
+        points=rows[:, :3],
+        width=rows[:, 3],
+        thickness=rows[:, 4],
+        card_length=np.array([len(s) for s in strands], dtype=np.int64),
+        n_tokens=len(g.mos),
+        events={"copy": 0, "continuity_mos": g.log.count("not continuous, mos")},
+        ended="eos" if not g.not_eos.all() else "max_tokens",
+    )

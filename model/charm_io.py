@@ -24,8 +24,6 @@ from pipeline.run.errors import UserError
 #: where the frozen encoder's weights sit in the network (``model.`` + their names in
 #: shapevae-256.ckpt, once its Lightning ``model.`` prefix is gone)
 CONDITIONER = "conditioner.model."
-#: points of the condition cloud (the official dataset's ``pc_num``)
-CLOUD_POINTS = 4096
 
 
 class CheckpointError(UserError):
@@ -94,57 +92,49 @@ def load_network(
     cfg = config if isinstance(config, CharmConfig) else read_config(config)
     state = read_state(checkpoint)
     if shape_vae is not None:
-        vae = read_state(shape_vae)
-        extra = {
-            CONDITIONER + "model." + k: v
-            for k, v in vae.items()
-            if k.startswith("shape_model.") or k == "shape_projection"
-        }
-        state = {**extra, **{k: v for k, v in state.items() if not k.startswith(CONDITIONER)}}
+        state = {**_encoder_state(shape_vae), **_less_encoder(state)}
     net = CharmNetwork(cfg)
+    _load_matching(net, state, checkpoint, hint=" (give --shape-vae)")
+    return net.eval()
+
+
+def load_shape_vae(net: CharmNetwork, shape_vae: str | Path) -> None:
+    """Michelangelo's ``shapevae-256.ckpt`` into the network's frozen encoder (the official
+    training starts from it); the rest of the network is left as it is."""
+    state = {**_less_encoder(net.state_dict()), **_encoder_state(shape_vae)}
+    _load_matching(net, state, shape_vae, hint="")
+
+
+def _encoder_state(shape_vae: str | Path) -> dict[str, torch.Tensor]:
+    """The shape VAE's tensors under their names in the network."""
+    return {
+        CONDITIONER + "model." + k: v
+        for k, v in read_state(shape_vae).items()
+        if k.startswith("shape_model.") or k == "shape_projection"
+    }
+
+
+def _less_encoder(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in state.items() if not k.startswith(CONDITIONER)}
+
+
+def _load_matching(net: CharmNetwork, state: dict, source, *, hint: str) -> None:
+    """``state`` into ``net``: every tensor there with its shape and nothing else, or the
+    first that is not is named."""
     want = net.state_dict()
     for name, tensor in want.items():
         if name not in state:
-            hint = " (give --shape-vae)" if name.startswith("conditioner.") else ""
-            raise CheckpointError(f"{checkpoint}: tensor {name} is missing{hint}")
+            extra = hint if name.startswith("conditioner.") else ""
+            raise CheckpointError(f"{source}: tensor {name} is missing{extra}")
         if tuple(state[name].shape) != tuple(tensor.shape):
             raise CheckpointError(
-                f"{checkpoint}: tensor {name} has shape {tuple(state[name].shape)}, "
+                f"{source}: tensor {name} has shape {tuple(state[name].shape)}, "
                 f"the config gives {tuple(tensor.shape)}"
             )
     unknown = sorted(set(state) - set(want))
     if unknown:
-        raise CheckpointError(f"{checkpoint}: tensor {unknown[0]} is not in the network")
+        raise CheckpointError(f"{source}: tensor {unknown[0]} is not in the network")
     net.load_state_dict({k: state[k].float() for k in want}, strict=True)
-    return net.eval()
-
-
-def read_cloud(path: str | Path, n_points: int = CLOUD_POINTS) -> torch.Tensor:
-    """A ``hair_reform.ply`` (xyz in [-0.5, 0.5] with normals) as the network's condition:
-    (1, n, 6), xyz times 2, the first ``n_points`` points in file order."""
-    import open3d as o3d
-
-    pcd = o3d.io.read_point_cloud(str(path))
-    pts = np.asarray(pcd.points, dtype=np.float32)
-    if len(pts) == 0:
-        raise CheckpointError(f"{path}: no points")
-    if not pcd.has_normals():
-        raise CheckpointError(f"{path}: the points have no normals")
-    nrm = np.asarray(pcd.normals, dtype=np.float32)
-    cloud = np.concatenate([2.0 * pts, nrm], axis=1)[:n_points]
-    return torch.from_numpy(np.ascontiguousarray(cloud))[None]
-
-
-def write_cloud(path: str | Path, points: np.ndarray, normals: np.ndarray) -> Path:
-    """A ``hair_reform.ply``: points in [-0.5, 0.5] and their normals, binary PLY."""
-    import open3d as o3d
-
-    pcd = o3d.geometry.PointCloud()
-    pcd.points = o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64))
-    pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64))
-    path = Path(path)
-    o3d.io.write_point_cloud(str(path), pcd, write_ascii=False)
-    return path
 
 
 def hair_json(strands: list[np.ndarray]) -> list[dict]:

@@ -13,16 +13,26 @@ from pathlib import Path
 
 import torch
 
-from model.config import TrainConfig
+from model.charm_config import CharmConfig
+from model.config import ModelConfig, TrainConfig, family_of
 from model.network import HairTransformer
 
 #: the ``format`` of this project's checkpoints (their safetensors metadata)
 FORMAT = "animehair-charm-1"
 
 
+def build(model: ModelConfig | CharmConfig) -> torch.nn.Module:
+    """The network of a model config: this project's, or the official CHARM network."""
+    if isinstance(model, CharmConfig):
+        from model.charm import CharmNetwork
+
+        return CharmNetwork(model)
+    return HairTransformer(model)
+
+
 def save(
     path: str | Path,
-    model: HairTransformer,
+    model: torch.nn.Module,
     cfg: TrainConfig,
     *,
     step: int,
@@ -35,7 +45,7 @@ def save(
     meta = {
         "config": json.dumps(cfg.to_dict()),
         "step": str(step),
-        "tokenizer": json.dumps(cfg.model.tokenizer.to_dict()),
+        "family": family_of(cfg.model),
         "format": FORMAT,
     }
     if extra:
@@ -93,7 +103,7 @@ def is_project_checkpoint(path: str | Path) -> bool:
 
 def load(
     path: str | Path, *, device: str | torch.device = "cpu"
-) -> tuple[HairTransformer, TrainConfig, int]:
+) -> tuple[torch.nn.Module, TrainConfig, int]:
     """Model, training config and step of a checkpoint."""
     from safetensors.torch import load_file
 
@@ -109,7 +119,11 @@ def load(
     # weights come from the checkpoint, never from a configured pretrained path
     import dataclasses
 
-    cond = dataclasses.replace(cfg.model.condition, pretrained=None)
-    model = HairTransformer(dataclasses.replace(cfg.model, condition=cond))
+    spec = cfg.model
+    if isinstance(spec, ModelConfig):
+        spec = dataclasses.replace(
+            spec, condition=dataclasses.replace(spec.condition, pretrained=None)
+        )
+    model = build(spec)
     model.load_state_dict(load_file(str(path)))
     return model.to(device), cfg, int(meta["step"])

@@ -7,12 +7,14 @@ from (``preset: cpu_small``) and overrides keys below it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import yaml
 
+from model.charm_config import CharmConfig, ShapeVAEConfig
 from model.tokenizer import TokenizerConfig
 from pipeline.run.errors import UserError, nearest
 
@@ -90,9 +92,18 @@ class ModelConfig:
         return cls(**d, condition=cond, tokenizer=tok)
 
 
+#: the ``family`` of a config's model block: this project's network, or the official CHARM
+#: network (:mod:`model.charm`)
+FAMILIES = {"animehair": ModelConfig, "charm": CharmConfig}
+
+
+def family_of(model: ModelConfig | CharmConfig) -> str:
+    return next(name for name, kind in FAMILIES.items() if isinstance(model, kind))
+
+
 @dataclass(frozen=True)
 class TrainConfig:
-    model: ModelConfig
+    model: ModelConfig | CharmConfig
     lr: float
     batch_size: int
     grad_accum: int
@@ -117,15 +128,24 @@ class TrainConfig:
     bucket_size: int = 64
     #: a checkpoint at least this often (minutes), so that a run cut short keeps its work
     checkpoint_minutes: float = 5.0
+    #: the CHARM family: Michelangelo's ``shapevae-256.ckpt`` for its frozen encoder, as the
+    #: official training starts from (None: the seeded random encoder, frozen all the same)
+    shape_vae: str | None = None
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["model"]["family"] = family_of(self.model)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
         """As :meth:`ModelConfig.from_dict`: a removed option must have been off."""
         d = dict(d)
-        model = ModelConfig.from_dict(d.pop("model"))
+        model = dict(d.pop("model"))
+        family = model.pop("family", "animehair")
+        if family not in FAMILIES:
+            raise ValueError(f"model family {family!r}{nearest(family, FAMILIES)}")
+        model = FAMILIES[family].from_dict(model)
         known = {f.name for f in fields(cls)}
         for key in sorted(set(d) - known):
             if d.pop(key):
@@ -213,7 +233,34 @@ def gpu_large() -> TrainConfig:
     )
 
 
-PRESETS = {"cpu_tiny": cpu_tiny, "cpu_small": cpu_small, "gpu_large": gpu_large}
+def charm_tiny() -> TrainConfig:
+    """The official CHARM network at the width of ``cpu_tiny`` (128, 2 layers) for 2 CPU
+    cores: one GateLoop layer, 2 heads of 64, a 64-wide Michelangelo encoder of 2 layers
+    over the official 4096 cloud points. Training numbers as ``cpu_tiny``'s."""
+    model = CharmConfig(
+        dim=128,
+        attn_depth=2,
+        attn_heads=2,
+        coarse_pre_gateloop_depth=1,
+        shape_condition_dim=64,
+        shape_vae=ShapeVAEConfig(width=64, heads=4, num_encoder_layers=2, num_decoder_layers=2),
+    )
+    return dataclasses.replace(cpu_tiny(), model=model)
+
+
+def charm_large() -> TrainConfig:
+    """The official network as released (``configs/train.yml``: 768 wide, 6 layers, the
+    full Michelangelo encoder, frozen) with ``gpu_large``'s training numbers."""
+    return dataclasses.replace(gpu_large(), model=CharmConfig())
+
+
+PRESETS = {
+    "cpu_tiny": cpu_tiny,
+    "cpu_small": cpu_small,
+    "gpu_large": gpu_large,
+    "charm_tiny": charm_tiny,
+    "charm_large": charm_large,
+}
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -224,7 +271,7 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 def load_config(name_or_path: str, overrides: dict | None = None) -> TrainConfig:
-    """A preset name (``cpu_tiny``, ``cpu_small``, ``gpu_large``) or a YAML/JSON file,
+    """A preset name (:data:`PRESETS`) or a YAML/JSON file,
     with optional nested overrides. A file may name ``preset:`` to start from and
     override any key below it."""
     if name_or_path in PRESETS:

@@ -8,7 +8,7 @@ memory holds one bucket of hairstyles, never the whole set.
 from __future__ import annotations
 
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +18,8 @@ import torch
 from torch.utils.data import IterableDataset
 
 import schemas
+from model.charm_config import CLOUD_POINTS, CharmConfig
+from model.charm_data import charm_collate, charm_encoder
 from model.config import ModelConfig
 from model.network import Batch
 from model.tokenizer import PAD, TokenizerConfig, TokenSequence, build_sequence, encode_points
@@ -30,6 +32,9 @@ class Sample:
     hairstyle_id: str
     seq: TokenSequence
     cloud: np.ndarray  # (n, 6) float32: points and normals
+
+    def __len__(self) -> int:
+        return len(self.seq)
 
 
 def shard_units(shard_dir: str | Path, cloud_dir: str | Path) -> list[tuple[Path, int, Path]]:
@@ -46,7 +51,8 @@ def subsample_seed(hairstyle_id: str, seed: int, epoch: int) -> int:
 
 
 class ShardDataset(IterableDataset):
-    """Samples of one split, row group by row group (shuffled per epoch when ``shuffle``).
+    """Samples of one split, row group by row group (shuffled per epoch when ``shuffle``):
+    ``encode(hairstyle, cloud)`` of each, the cloud a seeded subsample of ``n_points``.
 
     Every reader walks the whole split: DDP ranks take their micro-batches from the one
     stream (:func:`model.train.rank_batches`), so a run learns the same whatever the
@@ -58,7 +64,7 @@ class ShardDataset(IterableDataset):
         cloud_dir,
         *,
         split: str | None,
-        tokenizer: TokenizerConfig,
+        encode: Callable[[rec.Hairstyle, np.ndarray], object],
         n_points: int,
         seed: int = 0,
         shuffle: bool = True,
@@ -68,7 +74,7 @@ class ShardDataset(IterableDataset):
             for u in shard_units(shard_dir, cloud_dir)
             if split is None or shard_split(u[0]) in (None, split)
         ]
-        self.split, self.tok, self.n_points = split, tokenizer, n_points
+        self.split, self.encode, self.n_points = split, encode, n_points
         self.seed, self.shuffle = seed, shuffle
         self.epoch = 0
 
@@ -103,23 +109,36 @@ class ShardDataset(IterableDataset):
                 yield self.sample(h, p.reshape(-1, 3), nrm_.reshape(-1, 3))
 
     @classmethod
-    def of_model(cls, shard_dir, cloud_dir, model: ModelConfig, split: str | None, **kw):
-        """The dataset a model of this config reads: its tokenizer and cloud size."""
-        return cls(
-            shard_dir,
-            cloud_dir,
-            split=split,
-            tokenizer=model.tokenizer,
-            n_points=model.condition.n_points,
-            **kw,
-        )
+    def of_model(
+        cls, shard_dir, cloud_dir, model: ModelConfig | CharmConfig, split: str | None, **kw
+    ):
+        """The dataset a model of this config reads: its samples and cloud size."""
+        if isinstance(model, CharmConfig):
+            encode, n_points = charm_encoder(model), CLOUD_POINTS
+        else:
+            encode, n_points = token_encoder(model.tokenizer), model.condition.n_points
+        return cls(shard_dir, cloud_dir, split=split, encode=encode, n_points=n_points, **kw)
 
-    def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray) -> Sample:
-        """A hairstyle's tokens and a seeded subsample of its cloud (per hairstyle and epoch)."""
+    def sample(self, h: rec.Hairstyle, points: np.ndarray, normals: np.ndarray):
+        """A hairstyle's sample with a seeded subsample of its cloud (per hairstyle and epoch)."""
         rng = np.random.default_rng(subsample_seed(h.ident.hairstyle_id, self.seed, self.epoch))
         pick = rng.choice(len(points), size=min(self.n_points, len(points)), replace=False)
         cloud = np.concatenate([points[pick], normals[pick]], axis=1).astype(np.float32)
-        return Sample(h.ident.hairstyle_id, hairstyle_sequence(h, self.tok), cloud)
+        return self.encode(h, cloud)
+
+
+def token_encoder(tok: TokenizerConfig):
+    """The :class:`ShardDataset` encoder of this project's family: the token sequence."""
+
+    def encode(h: rec.Hairstyle, cloud: np.ndarray) -> Sample:
+        return Sample(h.ident.hairstyle_id, hairstyle_sequence(h, tok), cloud)
+
+    return encode
+
+
+def collate_for(model: ModelConfig | CharmConfig) -> Callable[[list], object]:
+    """The batches a model of this config trains on."""
+    return charm_collate if isinstance(model, CharmConfig) else collate
 
 
 def hairstyle_sequence(h: rec.Hairstyle, tok: TokenizerConfig) -> TokenSequence:
@@ -150,7 +169,7 @@ def bucket_groups(
     bucket: list[Sample] = []
 
     def flush():
-        bucket.sort(key=lambda s: len(s.seq))
+        bucket.sort(key=len)
         batches = [bucket[i : i + batch_size] for i in range(0, len(bucket), batch_size)]
         for j in rng.permutation(len(batches)):
             yield batches[j]
@@ -165,8 +184,8 @@ def bucket_groups(
 
 
 def bucketed(
-    samples: Iterator[Sample], *, batch_size: int, bucket_size: int, seed: int
-) -> Iterator[Batch]:
-    """:func:`bucket_groups`, collated."""
+    samples: Iterator, *, batch_size: int, bucket_size: int, seed: int, collate=collate
+) -> Iterator:
+    """:func:`bucket_groups`, collated (``collate``: :func:`collate_for` the model)."""
     groups = bucket_groups(samples, batch_size=batch_size, bucket_size=bucket_size, seed=seed)
     return map(collate, groups)

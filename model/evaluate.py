@@ -40,14 +40,12 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from model import checkpoint
 from model.baselines import train_pool
 from model.config import without_clock
-from model.data import hairstyle_sequence
+from model.generation import chunks_for, scored_network
 from model.metrics import NAMES, WORST, all_metrics, card_metrics
-from model.sample import SampleConfig, card_prefix, generate, mesh_points, to_hairstyle
+from model.sample import SampleConfig, mesh_points, to_hairstyle
 from model.summary import summarize
-from model.tokenizer import decode_points, encode_points
 from pipeline.dataset import records as rec
 from pipeline.dataset.readers import find_clouds, find_hairstyle, iter_hairstyles
 from pipeline.geometry.cards import build_mesh
@@ -106,33 +104,6 @@ def _card_clouds(h: rec.Hairstyle, seed: int) -> list[np.ndarray]:
     return out
 
 
-def quantized(h: rec.Hairstyle, tok) -> rec.Hairstyle:
-    """Ground truth through the tokenizer and back."""
-    v = decode_points(encode_points(h.points, h.width, h.thickness, tok), tok)
-    return replace(h, points=v[:, :3], width=v[:, 3], thickness=v[:, 4])
-
-
-def _generate_chunks(model, tests, clouds, n_points: int, cfg: EvalConfig):
-    """(indices, generated hairstyles) of ``cfg.batch`` tests at a time."""
-    for i in range(0, len(tests), cfg.batch):
-        chunk = range(i, min(i + cfg.batch, len(tests)))
-        cond = []
-        for j in chunk:
-            rng = np.random.default_rng(seed_of(tests[j].ident.hairstyle_id, cfg.seed))
-            pick = rng.choice(len(clouds[j]), size=min(n_points, len(clouds[j])), replace=False)
-            cond.append(clouds[j][pick].astype(np.float32))
-        sample = replace(cfg.sample, seed=cfg.seed + i)
-        inputs = [clouds[j][:, :3] for j in chunk]
-        cond = torch.from_numpy(np.stack(cond)).to(next(model.parameters()).device)
-        prefix = None
-        if cfg.prefix_cards:
-            tok = model.cfg.tokenizer
-            prefix = [
-                card_prefix(hairstyle_sequence(tests[j], tok), cfg.prefix_cards) for j in chunk
-            ]
-        yield chunk, generate(model, cond, sample, input_points=inputs, prefix=prefix)
-
-
 def failure_of(g) -> str | None:
     """Why a generated hairstyle failed (scored :data:`model.metrics.WORST`), or None."""
     if not len(g.card_length):
@@ -157,6 +128,7 @@ def evaluate(
     device: torch.device | str = "cpu",
     train_from: tuple[str | Path, str | Path] | None = None,
     clock: str | Path | None = None,
+    official: dict | None = None,
 ) -> dict:
     """Score the model and the baselines on ``cfg.split`` of a shards root.
 
@@ -166,12 +138,14 @@ def evaluate(
     ``train_from``: the (shards, point clouds) of another build whose train split the
     baselines draw from, for test hairstyles the model never saw the like of (the real
     VRoid files against a model trained on generated characters); default: this build.
+
+    ``ckpt`` may be an official CHARM checkpoint: ``official`` then holds the
+    ``shape_vae`` and ``config`` paths of :func:`model.charm_io.load_network`.
     """
     pool_shards, pool_clouds = train_from if train_from is not None else (shard_dir, cloud_dir)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    model, tcfg, _ = checkpoint.load(ckpt, device=device)
-    tok = tcfg.model.tokenizer
+    model, floor = scored_network(ckpt, official, device)
     tests = list(itertools.islice(iter_hairstyles(shard_dir, split=cfg.split), cfg.max_hairstyles))
     by_id = find_clouds(cloud_dir, [h.ident.hairstyle_id for h in tests])
     clouds = [by_id[h.ident.hairstyle_id] for h in tests]
@@ -189,16 +163,14 @@ def evaluate(
     seconds = 0.0
     rows_file = (out / ROWS_FILE).open("w")
     t0 = time.perf_counter()
-    for chunk, generated in _generate_chunks(
-        model, tests, clouds, tcfg.model.condition.n_points, cfg
-    ):
+    for chunk, generated in chunks_for(model)(model, tests, clouds, cfg):
         seconds += time.perf_counter() - t0
         for j, g in zip(chunk, generated, strict=True):
             h, cloud, seed, picks = tests[j], clouds[j], seeds[j], picks_of[j]
             orig = reference(h, N_EVAL_POINTS, seed) if reference is not None else None
             gt, n_tris = (cloud[:, :3], None) if orig is None else orig
             pred = to_hairstyle(g, hairstyle_id=h.ident.hairstyle_id)
-            row = _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws_of[j], cfg)
+            row = _score(h, g, pred, gt, n_tris, seed, picks, floor, baseline, draws_of[j], cfg)
             row["reference"] = "cloud" if orig is None else "source"
             rows.append(row)
             rows_file.write(json.dumps(row, default=lambda x: x.item()) + "\n")
@@ -232,7 +204,7 @@ def evaluate(
     return metrics
 
 
-def _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws, cfg: EvalConfig) -> dict:
+def _score(h, g, pred, gt, n_tris, seed, picks, floor, baseline, draws, cfg: EvalConfig) -> dict:
     """One test hairstyle's row: the model (a failed sample scored worst) and the
     baselines against the reference points ``gt``."""
     failed = failure_of(g)
@@ -254,7 +226,7 @@ def _score(h, g, pred, gt, n_tris, seed, picks, tok, baseline, draws, cfg: EvalC
         else None,
     }
     scored = {
-        "floor": mesh_points(quantized(h, tok), N_EVAL_POINTS, seed),
+        "floor": mesh_points(floor(h), N_EVAL_POINTS, seed),
         "retrieval": baseline[picks["retrieval"]],
     }
     names = cfg.metrics
@@ -336,6 +308,11 @@ def main(argv: list[str] | None = None, *, reference_for=None) -> int:
         help="the build whose train split the baselines draw from (default: --shards)",
     )
     ap.add_argument("--train-pointclouds", help="its point clouds (default: beside it)")
+    official = ap.add_argument_group("the official CHARM network (a released checkpoint)")
+    official.add_argument("--shape-vae", help="shapevae-256.ckpt, where CKPT lacks the encoder")
+    official.add_argument(
+        "--config", help="the official model config: infer.yml, or a JSON of its kwargs"
+    )
     args = ap.parse_args(argv)
     clouds = Path(args.pointclouds) if args.pointclouds else default_clouds(args.shards)
     train_from = None
@@ -361,6 +338,9 @@ def main(argv: list[str] | None = None, *, reference_for=None) -> int:
         cfg=EvalConfig.from_params(e, split=args.split),
         reference=reference,
         train_from=train_from,
+        official={"shape_vae": args.shape_vae, "config": args.config}
+        if args.shape_vae or args.config
+        else None,
     )
     print(json.dumps(metrics, indent=2))  # noqa: T201
     return 0

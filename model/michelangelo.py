@@ -9,30 +9,14 @@ CLIP projection are kept for their weights only.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 from torch import nn
 
+from model.charm_config import ShapeVAEConfig
+
 #: LayerNorm epsilon of every Michelangelo block (torch's default)
 LN_EPS = 1e-5
-
-
-@dataclass(frozen=True)
-class ShapeVAEConfig:
-    """``shape_module_cfg.params`` of ``shapevae-256.yaml``."""
-
-    num_latents: int = 256
-    embed_dim: int = 64
-    point_feats: int = 3
-    num_freqs: int = 8
-    include_pi: bool = False
-    heads: int = 12
-    width: int = 768
-    num_encoder_layers: int = 8
-    num_decoder_layers: int = 16
-    qkv_bias: bool = False
-    clip_dim: int = 768
 
 
 class FourierEmbedder(nn.Module):

@@ -32,16 +32,7 @@ from torch import nn
 
 from model.condition import Block, PointCloudEncoder, load_pretrained
 from model.config import ModelConfig
-from model.tokenizer import (
-    ATTRIBUTES,
-    EOS,
-    MOS,
-    PAD,
-    POINT,
-    SOS,
-    Piecewise,
-    undiscretize,
-)
+from model.tokenizer import ATTRIBUTES, EOS, MOS, PAD, POINT, SOS, Piecewise, undiscretize
 
 N_KINDS = 5
 #: the card-structure embeddings' sizes: a point's index within its card (cards stop at
@@ -70,6 +61,11 @@ class Batch:
 
     def to(self, device) -> Batch:
         return Batch(self.cloud.to(device), self.kind.to(device), self.levels.to(device))
+
+    @property
+    def n_points(self) -> int:
+        """Control-point tokens in the batch."""
+        return int((self.kind == POINT).sum())
 
 
 @dataclass(frozen=True)

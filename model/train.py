@@ -1,14 +1,18 @@
 """Training from curated shards: AdamW, accumulation, bf16 autocast, clipping, DDP.
 
+Either family trains here: this project's network and the official CHARM network (its
+batches, its loss, its Michelangelo encoder frozen as the official training freezes it).
+
 animehair train --config cpu_tiny --shards data/shards --pointclouds data/pointclouds \
     --out models/tiny
-torchrun --nproc-per-node 8 -m model.train --config gpu_large ...     # DDP (nccl on GPUs)
+torchrun --nproc-per-node 8 -m model.train --config charm_large ...   # DDP (nccl on GPUs)
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import logging
 import math
@@ -21,10 +25,11 @@ import torch
 from tqdm.auto import tqdm
 
 from model import checkpoint
-from model.config import TrainConfig, load_config, without_clock
-from model.data import ShardDataset, bucket_groups, bucketed, collate
-from model.network import Batch, HairTransformer, LossWeights, parameter_count
-from model.tokenizer import POINT
+from model.charm_data import CharmBatch, charm_loss
+from model.config import PRESETS, TrainConfig, load_config, without_clock
+from model.data import ShardDataset, bucket_groups, collate_for
+from model.history import History
+from model.network import LossWeights, parameter_count
 from pipeline.run.errors import existing_dir
 from pipeline.run.layout import default_clouds, metrics_path, model_path, require_shards
 
@@ -127,7 +132,9 @@ def micro_batches(ds: ShardDataset, cfg: TrainConfig) -> Iterator[list]:
         epoch += 1
 
 
-def rank_batches(groups: Iterator[list], rank: int, world: int, skip: int = 0) -> Iterator[Batch]:
+def rank_batches(
+    groups: Iterator[list], rank: int, world: int, skip: int = 0, *, collate
+) -> Iterator:
     """This rank's share of the stream: micro-batch ``i`` goes to rank ``i % world``, after
     the first ``skip`` (those a resumed run has trained on). One process with
     ``grad_accum`` k*w and w processes with k each train on the same micro-batches per
@@ -137,53 +144,36 @@ def rank_batches(groups: Iterator[list], rank: int, world: int, skip: int = 0) -
             yield collate(group)
 
 
+def objective(model, batch, cfg: TrainConfig) -> tuple[torch.Tensor, dict]:
+    """A batch's loss and its parts (``ce`` among them), for either family; ``model`` may
+    be wrapped in DDP."""
+    if isinstance(batch, CharmBatch):
+        return charm_loss(model, batch)
+    logits, loss = model(batch, loss_weights(cfg))
+    return loss, logits["parts"]
+
+
+def condition_parameters(model: torch.nn.Module) -> list[torch.nn.Parameter]:
+    """The trainable parameters that carry the point cloud in (its gradient's norm is
+    logged: is the cloud used at all?)."""
+    if hasattr(model, "to_cond_dim"):  # CHARM: the encoder is frozen, its projections train
+        return [*model.to_cond_dim.parameters(), *model.to_cond_dim_head.parameters()]
+    return list(model.condition.parameters())
+
+
 @torch.no_grad()
-def evaluate_loss(model: HairTransformer, batches: list[Batch], cfg: TrainConfig, device) -> dict:
+def evaluate_loss(model: torch.nn.Module, batches: list, cfg: TrainConfig, device) -> dict:
     model.eval()
     tot, parts, n = 0.0, {}, 0
     for b in batches:
         with autocast(device, cfg.precision):
-            logits, loss = model(b.to(device), loss_weights(cfg))
+            loss, got = objective(model, b.to(device), cfg)
         tot += float(loss)
-        for k, v in logits["parts"].items():
+        for k, v in got.items():
             parts[k] = parts.get(k, 0.0) + float(v)
         n += 1
     model.train()
     return {"loss": tot / max(n, 1), **{k: v / max(n, 1) for k, v in parts.items()}}
-
-
-HISTORY_FILE = "history.jsonl"
-
-
-def read_history(out: str | Path) -> list[dict]:
-    """The rows a run in ``out`` has logged, one per step (also while it runs)."""
-    path = Path(out) / HISTORY_FILE
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
-class History:
-    """``out/history.jsonl``, a line per step as it ends (a run cut short keeps its curve);
-    a resumed run keeps the rows up to its checkpoint and goes on from there."""
-
-    def __init__(self, out: Path, start: int):
-        out.mkdir(parents=True, exist_ok=True)
-        self.path = out / HISTORY_FILE
-        kept = [r for r in read_history(out) if r["step"] <= start] if start else []
-        self.rows: list[dict] = []
-        self.fh = self.path.open("w")
-        for r in kept:
-            self.fh.write(json.dumps(r) + "\n")
-        self.fh.flush()
-
-    def add(self, row: dict) -> None:
-        self.rows.append(row)
-        self.fh.write(json.dumps(row) + "\n")
-        self.fh.flush()
-
-    def close(self) -> None:
-        self.fh.close()
 
 
 def _all_mean(values: list[float], world: int) -> list[float]:
@@ -224,10 +214,14 @@ def train(
     bound_heap()
     torch.manual_seed(cfg.seed + rank)
     out = Path(out)
-    model = HairTransformer(cfg.model).to(device)
-    opt = torch.optim.AdamW(
-        model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay
-    )
+    model = checkpoint.build(cfg.model)
+    if cfg.shape_vae:
+        from model.charm_io import load_shape_vae
+
+        load_shape_vae(model, cfg.shape_vae)
+    model = model.to(device)
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(trainable, lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
     start = 0
     if resume:
         loaded, _, start = checkpoint.load(resume, device=device)
@@ -244,13 +238,15 @@ def train(
     val_ds = ShardDataset.of_model(
         shards, pointclouds, cfg.model, "val", seed=cfg.seed + 1, shuffle=False
     )
-    val = []
-    for b in bucketed(iter(val_ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=0):
-        val.append(b)
-        if len(val) >= cfg.eval_batches:
-            break
+    collate = collate_for(cfg.model)
+    groups = bucket_groups(
+        iter(val_ds), batch_size=cfg.batch_size, bucket_size=cfg.bucket_size, seed=0
+    )
+    val = [collate(g) for g in itertools.islice(groups, cfg.eval_batches)]
     per_step = cfg.grad_accum * world
-    it = rank_batches(micro_batches(train_ds, cfg), rank, world, skip=start * per_step)
+    it = rank_batches(
+        micro_batches(train_ds, cfg), rank, world, skip=start * per_step, collate=collate
+    )
     budget = None if minutes is None else 60.0 * minutes
     n_steps = cfg.max_steps if budget is None else 10**9
     if until is not None:
@@ -259,7 +255,7 @@ def train(
     timed = History(Path(clock), start) if rank == 0 and clock is not None else None
     bar = tqdm(range(start, n_steps), disable=not progress or rank != 0, desc="train", unit="step")
     t0, tokens, saved = time.perf_counter(), 0, time.perf_counter()
-    cond_params = list(model.condition.parameters())
+    cond_params = condition_parameters(model)
     row: dict = {}
     elapsed = 0.0  # the same on every rank (reduced each step): rates and the stop agree
     for step in bar:
@@ -275,11 +271,11 @@ def train(
                 else ddp.no_sync()
             )
             with sync, autocast(device, cfg.precision):
-                logits, loss = ddp(batch, loss_weights(cfg))
+                loss, parts = objective(ddp, batch, cfg)
                 (loss / cfg.grad_accum).backward()
             loss_acc += float(loss.detach()) / cfg.grad_accum
-            ce_acc += float(logits["parts"]["ce"]) / cfg.grad_accum
-            step_tokens += int((batch.kind == POINT).sum())
+            ce_acc += float(parts["ce"]) / cfg.grad_accum
+            step_tokens += batch.n_points
         loss_acc, ce_acc, elapsed, step_tokens = _all_mean(
             [loss_acc, ce_acc, time.perf_counter() - t0, step_tokens], world
         )
@@ -288,7 +284,7 @@ def train(
         cond_grad = float(
             torch.norm(torch.stack([p.grad.norm() for p in cond_params if p.grad is not None]))
         )
-        grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip))
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(trainable, cfg.grad_clip))
         opt.step()
         opt.zero_grad(set_to_none=True)
         rate = tokens / max(elapsed, 1e-9)
@@ -365,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--config",
         default="cpu_tiny",
-        help="preset (cpu_tiny, cpu_small, gpu_large) or a YAML/JSON file",
+        help=f"preset ({', '.join(PRESETS)}) or a YAML/JSON file",
     )
     ap.add_argument("--shards", required=True, help="shards folder (OUT or OUT/shards)")
     ap.add_argument("--pointclouds", help="point-cloud folder (default: beside the shards)")

@@ -10,7 +10,7 @@ import pytest
 
 from animehair.charm_format import HAIR_JSON, HAIR_PLY, import_charm, read_hair_json
 from animehair.cli import main
-from model.charm_io import read_cloud
+from model.charm_ply import read_cloud
 from pipeline.dataset.readers import find_cloud, iter_hairstyles
 from pipeline.run.layout import default_clouds
 from stages.shards import holds_listed_id

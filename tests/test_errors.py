@@ -100,7 +100,7 @@ ROWS = [
             "--out",
             str(t / "e"),
         ],
-        "not a checkpoint of this project",
+        "neither safetensors nor a torch checkpoint",
     ),
     (
         "mesh an unknown id",

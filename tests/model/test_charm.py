@@ -193,7 +193,7 @@ def test_sample_command_writes_the_official_hair_json(reference, tmp_path, capsy
     generation."""
     from animehair.cli import main
     from model.charm_generate import Generated
-    from model.charm_io import write_cloud
+    from model.charm_ply import write_cloud
 
     pc = reference["inputs"]["pc"][0].numpy()
     ply = write_cloud(tmp_path / "hair_reform.ply", pc[:, :3] / 2, pc[:, 3:])

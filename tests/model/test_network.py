@@ -111,7 +111,7 @@ def test_checkpoint_round_trip(tmp_path):
     batch = collate(_samples(2))
     torch.testing.assert_close(model(batch, W)[0]["x"], again(batch, W)[0]["x"])
     assert step == 7 and cfg2 == cfg
-    assert checkpoint.read_metadata(path)["tokenizer"]
+    assert checkpoint.read_metadata(path)["family"] == "animehair"
 
 
 def test_the_same_weights_give_the_same_checkpoint_bytes(tmp_path):

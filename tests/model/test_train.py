@@ -9,10 +9,11 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from animehair.cli import main
 from model import checkpoint
-from model.train import read_history
+from model.history import read_history
 from tests.conftest import REPO
 
 
@@ -56,12 +57,13 @@ def test_a_run_cut_short_and_resumed_continues_its_curve(built, tmp_path):
     assert lrs[0] == lrs[1]
 
 
-def test_two_ddp_processes_learn_what_one_does(built, tmp_path):
+@pytest.mark.parametrize("preset", ["cpu_tiny", "charm_tiny"])
+def test_two_ddp_processes_learn_what_one_does(built, tmp_path, preset):
     """The same global batch (2 micro-batches a step): one process accumulating two, or
-    two gloo processes with one each, give the same loss curve."""
+    two gloo processes with one each, give the same loss curve; for either family."""
     one, two = tmp_path / "one", tmp_path / "two"
     config = tmp_path / "accum2.json"
-    config.write_text(json.dumps({"preset": "cpu_tiny", "grad_accum": 2}))
+    config.write_text(json.dumps({"preset": preset, "grad_accum": 2}))
     common = [
         "--shards",
         str(built / "shards"),
@@ -83,7 +85,7 @@ def test_two_ddp_processes_learn_what_one_does(built, tmp_path):
         "-m",
         "model.train",
         "--config",
-        "cpu_tiny",
+        preset,
         "--out",
         str(two),
         *common,
