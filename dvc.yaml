@@ -325,6 +325,7 @@ stages:
     - schemas/__init__.py
     - stages/report.py
     - ${shards.out}
+    - ${split.out}
     outs:
     - ${report.out}
   train:

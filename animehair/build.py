@@ -111,6 +111,24 @@ def reference_mesh(path: str | Path, source: str, params: Params):
     return comps.vertices, faces, int(len(comps.faces))
 
 
+def source_meshes(input_dir: str | Path, params: Params, report: list[dict]):
+    """The report page's ``rejected_meshes`` for a build that kept no stage artifacts:
+    each wanted file of ``report`` read again from ``input_dir`` up to the split."""
+
+    def meshes(ids: set[str]):
+        seen = set()
+        for row in report:
+            if row["hairstyle_id"] not in ids or row["hairstyle_id"] in seen:
+                continue
+            seen.add(row["hairstyle_id"])
+            path = Path(input_dir) / row["source"]
+            comps = apply_chain(SourceFile(path, row["source"]), chain(upto="split"), params)
+            if not isinstance(comps, Rejected):
+                yield comps
+
+    return meshes
+
+
 def reference_surface(input_dir: str | Path, params: Params):
     """A ``reference(hairstyle, n, seed) -> (n, 3) points | None`` over the original
     files under ``input_dir`` (for :func:`model.evaluate.evaluate`)."""

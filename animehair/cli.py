@@ -105,9 +105,21 @@ def cmd_stats(args) -> int:
 def cmd_report(args) -> int:
     from pipeline.dataset.html_report import PER_PAGE, write_report_page
 
-    execution = _params(args).execution
+    params = _params(args)
     per_page = args.per_page or PER_PAGE
-    page = write_report_page(require_shards(args.shards), args.out, execution, per_page=per_page)
+    shards = require_shards(args.shards)
+    meshes = None
+    if args.input_dir:
+        from animehair.build import source_meshes
+        from pipeline.run.errors import existing_dir
+        from pipeline.run.io import read_report
+
+        meshes = source_meshes(
+            existing_dir(args.input_dir, "input folder"), params, read_report(shards)
+        )
+    page = write_report_page(
+        shards, args.out, params.execution, per_page=per_page, rejected_meshes=meshes
+    )
     print(f"report: {page}")  # noqa: T201
     return 0
 
@@ -184,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("shards")
     p.add_argument("--out", required=True, help="folder for index.html and its pictures")
     p.add_argument("--per-page", type=int, help="hairstyles per gallery page (default 60)")
+    p.add_argument(
+        "--input-dir", help="the characters it was built from: the rejected files' hair in 3D"
+    )
     parallel(p)
     p.set_defaults(func=cmd_report)
 

@@ -60,9 +60,9 @@ PER_PAGE = 4
 
 
 @pytest.fixture(scope="module")
-def report(built, tmp_path_factory):
+def report(built, corpus, tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    args = ["report", str(built), "--out", str(out), "--workers", "-1"]
+    args = ["report", str(built), "--out", str(out), "--workers", "-1", "--input-dir", str(corpus)]
     assert main([*args, "--per-page", str(PER_PAGE)]) == 0
     return out
 
@@ -177,3 +177,42 @@ def test_a_hairstyle_opens_in_3d_and_turns(report):
         browser.close()
     assert seen["errors"] == []
     assert all(u.startswith("file://") for u in seen["requests"]), seen["requests"]
+
+
+#: the stages before the split: a file they reject has no hair the data path read whole
+BEFORE_SPLIT = {"extract", "merge", "split"}
+#: reasons that leave no hair to show
+UNSHOWN = {"unreadable", "no_hair", "invalid_geometry"}
+
+
+def test_a_rejected_files_hair_opens_in_3d_with_its_reason(report, built):
+    """Every rejected file read up to its components has a view of its hair as read (a
+    duplicate too, whatever stage found it), an unreadable one has none, and its row
+    opens it with the reason beside it."""
+    from playwright.sync_api import sync_playwright
+
+    rejected = json.loads(_payload(report))["rejected"]
+    rows = schemas.read_table(built / "report.parquet", schemas.REPORT_SCHEMA).to_pylist()
+    stage_of = {r["source"]: r["stage"] for r in rows}
+    viewed = [r for r in rejected if "view" in r]
+    assert not any(r["reason"] in UNSHOWN for r in viewed)
+    assert all("view" in r for r in rejected if stage_of[r["source"]] not in BEFORE_SPLIT)
+    assert any(r["reason"] == "duplicate" for r in viewed)
+    first = next(r for r in viewed if r["reason"] != "duplicate")
+    errors: list = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto((report / "index.html").as_uri())
+        page.fill("#rejected-filter", first["source"])
+        page.locator("#rejected-rows button").first.click()
+        page.wait_for_selector("#viewer.open #viewer-canvas canvas")
+        page.wait_for_timeout(300)
+        info = page.locator("#viewer-info").text_content()
+        assert f"rejected: {first['reason']}" in info and first["source"] in info
+        assert "components" in info
+        pixels = _canvas_pixels(page)
+        assert (np.abs(pixels - np.array([0xF4, 0xF4, 0xF2])).sum(-1) > 30).mean() > 0.01
+        browser.close()
+    assert errors == []

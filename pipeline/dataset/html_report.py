@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import html
 import json
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +27,13 @@ from pipeline.dataset.statistics import collect, format_table, summarize, write_
 from pipeline.dataset.viewer import HTML as VIEWER_HTML
 from pipeline.dataset.viewer import SCRIPT as VIEWER_SCRIPT
 from pipeline.dataset.viewer import STYLE as VIEWER_STYLE
-from pipeline.dataset.viewer import VIEW_DIR, copy_vendor, view_script
+from pipeline.dataset.viewer import (
+    VIEW_DIR,
+    copy_vendor,
+    mesh_view_script,
+    rejected_view_name,
+    view_script,
+)
 from pipeline.formats.provenance import TERMS_HEADER, terms_summary
 from pipeline.run.executor import map_tasks
 from pipeline.run.io import atomic_path, read_report, reset_dir
@@ -146,6 +153,13 @@ pager('rejected', DATA.rejected, 100, r => r.source + ' ' + r.reason, rows => {
     for (const v of [r.source, r.reason, r.stage, r.message]) {
       const td = document.createElement('td'); td.textContent = v; tr.append(td);
     }
+    const td = document.createElement('td');
+    if (r.view) {  // its hair as read, in the 3D view
+      const b = document.createElement('button'); b.textContent = 'view';
+      b.onclick = () => openView(r).catch(e => console.error(e.message));
+      td.append(b);
+    }
+    tr.append(td);
     return tr;
   }));
 });
@@ -162,7 +176,9 @@ def render_page(
     gallery: list[dict],
     *,
     per_page: int = PER_PAGE,
+    views: frozenset[str] = frozenset(),
 ) -> str:
+    """The page; ``views``: the rejected files' hairstyle ids that have a 3D view."""
     accepted = [r for r in report if r["status"] == schemas.Status.ACCEPTED]
     rejected = [r for r in report if r["status"] != schemas.Status.ACCEPTED]
     by_reason: dict[str, list[str]] = {}
@@ -186,7 +202,15 @@ def render_page(
         "perPage": per_page,
         "gallery": gallery,
         "rejected": [
-            {k: r[k] or "" for k in ("source", "reason", "stage", "message")} for r in rejected
+            {
+                **{k: r[k] or "" for k in ("source", "reason", "stage", "message")},
+                **(
+                    {"view": rejected_view_name(r["hairstyle_id"])}
+                    if r["hairstyle_id"] in views
+                    else {}
+                ),
+            }
+            for r in rejected
         ],
     }
     payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
@@ -209,7 +233,8 @@ def render_page(
 <h2 id="stats">Statistics</h2><pre>{html.escape(format_table(stats))}</pre>
 <img src="histograms.png" alt="histograms of the shard statistics" width="1080">
 <h2 id="rejected-title">Rejected files</h2>{pager.format(n="rejected")}
-<table><thead><tr><th>source</th><th>reason</th><th>stage</th><th>message</th></tr></thead>
+<table><thead><tr><th>source</th><th>reason</th><th>stage</th><th>message</th><th>hair</th></tr>
+</thead>
 <tbody id="rejected-rows"></tbody></table>
 {VIEWER_HTML}
 <script type="application/json" id="data">{payload}</script>
@@ -218,10 +243,38 @@ def render_page(
 """
 
 
+#: (hairstyle ids of rejected files) -> the hair of those the data path could read
+RejectedMeshes = Callable[[set[str]], Iterable[rec.Components]]
+
+
+def write_rejected_views(report: list[dict], views: Path, meshes: RejectedMeshes) -> frozenset[str]:
+    """A 3D view of every rejected file whose hair ``meshes`` gives; their ids."""
+    wanted = {r["hairstyle_id"] for r in report if r["status"] != schemas.Status.ACCEPTED}
+    shown = set()
+    for comps in meshes(wanted):
+        hid = comps.ident.hairstyle_id
+        name = rejected_view_name(hid)
+        script = mesh_view_script(name, comps.vertices, comps.faces, comps.face_component)
+        if script is None:  # no triangles, or too many to load on a click
+            continue
+        path = views / f"{name}.js"
+        tmp = atomic_path(path)
+        tmp.write_text(script)
+        tmp.replace(path)
+        shown.add(hid)
+    return frozenset(shown)
+
+
 def write_report_page(
-    root: str | Path, out: str | Path, execution: ExecutionParams, *, per_page: int = PER_PAGE
+    root: str | Path,
+    out: str | Path,
+    execution: ExecutionParams,
+    *,
+    per_page: int = PER_PAGE,
+    rejected_meshes: RejectedMeshes | None = None,
 ) -> Path:
-    """The report of a shards root into ``out`` (emptied first)."""
+    """The report of a shards root into ``out`` (emptied first); ``rejected_meshes``
+    gives the rejected files' hair for their 3D views."""
     root = Path(root).resolve()
     out = reset_dir(out)
     thumbs = out / THUMBS
@@ -237,6 +290,11 @@ def write_report_page(
     gallery = [e for part in map_tasks(thumbs_part, tasks, execution=execution, desc="thumbs")
                for e in part]  # fmt: skip
     report = read_report(root)
+    shown = (
+        frozenset()
+        if rejected_meshes is None
+        else write_rejected_views(report, views, rejected_meshes)
+    )
     metrics = json.loads(metrics_path(root).read_text())
     values = collect(root)
     write_plots(values, out)
@@ -245,7 +303,9 @@ def write_report_page(
     page = out / PAGE
     tmp = atomic_path(page)
     tmp.write_text(
-        render_page(report, metrics, summarize(values, report), gallery, per_page=per_page)
+        render_page(
+            report, metrics, summarize(values, report), gallery, per_page=per_page, views=shown
+        )
     )
     tmp.replace(page)
     return page

@@ -6,8 +6,10 @@ controls (``three@0.147.0`` from npm, pinned in ``package-lock.json`` and instal
 server; MIT, its licence copied beside them) and ``view/ID.js``, the
 hairstyle's card rings as the data path rebuilds them (``build_mesh``: the same mesh as
 the thumbnails and ``animehair mesh``), 16-bit positions in base64 from which the page
-joins the triangles, one colour per card as in the thumbnails. The page's first screen
-loads none of it.
+joins the triangles, one colour per card as in the thumbnails. A rejected file's view is
+its hair as the data path read it (the welded triangles, one colour per watertight
+component), where it was read and is at most :data:`MAX_VIEW_FACES` triangles. The
+page's first screen loads none of it.
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ THREE_FILES = {
 }
 #: positions are stored as round(x * QUANTUM) in int16: 1/60000 of the unit box
 QUANTUM = 60000.0
+#: the largest rejected mesh given a view: 14 bytes of base64 per triangle and a vertex,
+#: a few MB at most to load on a click (real VRoid hair: 7K-50K triangles)
+MAX_VIEW_FACES = 200_000
 
 
 def view_script(h: rec.Hairstyle) -> str:
@@ -60,6 +65,34 @@ def view_script(h: rec.Hairstyle) -> str:
         "colors": ["#" + "".join(f"{int(x):02x}" for x in c) for c in colors],
     }  # fmt: skip
     return f"animehairView({json.dumps(h.ident.hairstyle_id)},{json.dumps(data)});\n"
+
+
+def rejected_view_name(hairstyle_id: str) -> str:
+    """The view of a rejected file (a duplicate has its accepted copy's id)."""
+    return f"rejected-{hairstyle_id}"
+
+
+def mesh_view_script(
+    name: str, vertices: np.ndarray, faces: np.ndarray, face_component: np.ndarray
+) -> str | None:
+    """``view/NAME.js`` of a triangle mesh, faces grouped and coloured by component (a
+    rejected file's hair); None above :data:`MAX_VIEW_FACES` triangles. Positions are
+    scaled to fill int16 (an outlier's hair reaches beyond the unit box)."""
+    if len(faces) == 0 or len(faces) > MAX_VIEW_FACES:
+        return None
+    order = np.argsort(face_component, kind="stable")
+    _, groups = np.unique(face_component[order], return_counts=True)
+    reach = float(np.abs(vertices).max()) if len(vertices) else 1.0
+    q = 32767.0 / max(reach, 1e-9)
+    colors = (card_colors(len(groups)) * 255).round().astype(int)
+    data = {
+        "v": base64.b64encode(np.round(vertices * q).astype("<i2").tobytes()).decode(),
+        "q": q,
+        "f": base64.b64encode(faces[order].astype("<u4").tobytes()).decode(),
+        "groups": groups.tolist(),
+        "colors": ["#" + "".join(f"{int(x):02x}" for x in c) for c in colors],
+    }
+    return f"animehairView({json.dumps(name)},{json.dumps(data)});\n"
 
 
 def copy_vendor(out: Path) -> None:
@@ -98,28 +131,9 @@ function loadScript(src) {
 function bytes(b64) { return Uint8Array.from(atob(b64), c => c.charCodeAt(0)).buffer; }
 const pending = {};
 window.animehairView = (id, data) => { if (pending[id]) pending[id](data); };
-async function openView(row) {
-  if (!viewer.three) {
-    await loadScript('vendor/three.min.js');
-    await loadScript('vendor/OrbitControls.js');
-    viewer.three = window.THREE;
-  }
-  const data = await new Promise((ok, fail) => {
-    pending[row.id] = ok; loadScript('view/' + row.id + '.js').catch(fail);
-  });
-  const T = viewer.three, box = document.getElementById('viewer-canvas');
-  document.getElementById('viewer').classList.add('open');
-  if (!viewer.renderer) {
-    viewer.renderer = new T.WebGLRenderer({antialias: true, preserveDrawingBuffer: true});
-    box.append(viewer.renderer.domElement);
-    viewer.camera = new T.PerspectiveCamera(35, 1, 0.01, 10);
-    viewer.controls = new T.OrbitControls(viewer.camera, viewer.renderer.domElement);
-    viewer.controls.addEventListener('change', () => draw());
-  }
-  viewer.renderer.setSize(box.clientWidth, box.clientHeight);
-  viewer.camera.aspect = box.clientWidth / box.clientHeight;
-  viewer.camera.updateProjectionMatrix();
-  const q = new Int16Array(bytes(data.v)), faces = [], card = [];
+// the triangles of a hairstyle's rings: 4 vertices a ring, 1 at an apex end
+function ringFaces(data) {
+  const faces = [], card = [];
   let v = 0;  // the first vertex of the current ring
   data.lengths.forEach((n, c) => {
     const size = j => (j === 0 && data.apex[c][0]) || (j === n - 1 && data.apex[c][1]) ? 1 : 4;
@@ -138,6 +152,38 @@ async function openView(row) {
     if (size(n - 1) === 4) { tri(v, v + 2, v + 1); tri(v, v + 3, v + 2); }
     v += size(n - 1);
   });
+  return [faces, card];
+}
+// a rejected file's triangles as they are, grouped by component
+function meshFaces(data) {
+  const faces = new Uint32Array(bytes(data.f)), card = [];
+  data.groups.forEach((n, c) => { for (let i = 0; i < n; i++) card.push(c); });
+  return [faces, card];
+}
+async function openView(row) {
+  if (!viewer.three) {
+    await loadScript('vendor/three.min.js');
+    await loadScript('vendor/OrbitControls.js');
+    viewer.three = window.THREE;
+  }
+  const data = await new Promise((ok, fail) => {
+    const key = row.view || row.id;  // a rejected file's view has its own name
+    pending[key] = ok; loadScript('view/' + key + '.js').catch(fail);
+  });
+  const T = viewer.three, box = document.getElementById('viewer-canvas');
+  document.getElementById('viewer').classList.add('open');
+  if (!viewer.renderer) {
+    viewer.renderer = new T.WebGLRenderer({antialias: true, preserveDrawingBuffer: true});
+    box.append(viewer.renderer.domElement);
+    viewer.camera = new T.PerspectiveCamera(35, 1, 0.01, 10);
+    viewer.controls = new T.OrbitControls(viewer.camera, viewer.renderer.domElement);
+    viewer.controls.addEventListener('change', () => draw());
+  }
+  viewer.renderer.setSize(box.clientWidth, box.clientHeight);
+  viewer.camera.aspect = box.clientWidth / box.clientHeight;
+  viewer.camera.updateProjectionMatrix();
+  const q = new Int16Array(bytes(data.v));
+  const [faces, card] = data.f ? meshFaces(data) : ringFaces(data);
   // one unshared copy of each triangle's corners: flat colours per card
   const pos = new Float32Array(faces.length * 3), col = new Float32Array(faces.length * 3);
   const rgb = data.colors.map(c => new T.Color(c));
@@ -161,10 +207,17 @@ async function openView(row) {
   viewer.controls.target.copy(s.center);
   viewer.camera.position.set(s.center.x, s.center.y, s.center.z + 3.2 * s.radius);
   viewer.controls.update();
-  document.getElementById('viewer-info').replaceChildren(...[
+  const info = row.reason ? [
+    'rejected: ' + row.reason + ' (stage ' + row.stage + ')', row.message,
+    'source: ' + row.source,
+    data.groups.length + ' components, ' + card.length + ' triangles as read',
+  ] : [
     row.id, row.cards + ' cards', row.points + ' control points', 'source: ' + row.source,
     'split: ' + row.split, 'licence: ' + row.license,
-  ].map(t => { const p = document.createElement('p'); p.textContent = t; return p; }));
+  ];
+  document.getElementById('viewer-info').replaceChildren(...info.map(t => {
+    const p = document.createElement('p'); p.textContent = t; return p;
+  }));
   draw();
 }
 function draw() { if (viewer.scene) viewer.renderer.render(viewer.scene, viewer.camera); }
