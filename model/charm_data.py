@@ -76,12 +76,17 @@ def charm_rows(h: rec.Hairstyle, cfg: CharmConfig) -> np.ndarray:
     return out
 
 
+def official_cloud(cloud: np.ndarray) -> np.ndarray:
+    """(n, 6) points in [-0.5, 0.5] and normals -> the official condition: the points
+    times 2 (as its dataset reads ``hair_reform.ply``), float32."""
+    return np.concatenate([2.0 * cloud[:, :3], cloud[:, 3:]], axis=1).astype(np.float32)
+
+
 def charm_encoder(cfg: CharmConfig):
     """The :class:`model.data.ShardDataset` encoder of the CHARM family."""
 
     def encode(h: rec.Hairstyle, cloud: np.ndarray) -> CharmSample:
-        pc = np.concatenate([2.0 * cloud[:, :3], cloud[:, 3:]], axis=1).astype(np.float32)
-        return CharmSample(h.ident.hairstyle_id, charm_rows(h, cfg), pc)
+        return CharmSample(h.ident.hairstyle_id, charm_rows(h, cfg), official_cloud(cloud))
 
     return encode
 
@@ -106,27 +111,23 @@ def charm_loss(net, batch: CharmBatch) -> tuple[torch.Tensor, dict[str, torch.Te
     return total, {"ce": ce.detach(), **{k: v.detach() for k, v in parts.items()}}
 
 
-def charm_floor(h: rec.Hairstyle, cfg: CharmConfig) -> rec.Hairstyle:
-    """A hairstyle through the official bins and back (their centres): what the
-    representation alone loses."""
-    from model.charm import discretize, undiscretize
-
-    v = torch.from_numpy(clamped(h, cfg))
-    back = torch.stack(
-        [
-            undiscretize(discretize(v[:, i], getattr(cfg, n)), getattr(cfg, n))
-            for i, n in enumerate(PIECEWISE)
-        ],
-        dim=1,
-    ).numpy()
-    return replace(h, points=back[:, :3], width=back[:, 3], thickness=back[:, 4])
-
-
 def charm_levels(h: rec.Hairstyle, cfg: CharmConfig) -> np.ndarray:
-    """(P, 5) the official bins of each control point (for the unigram cross-entropy)."""
+    """(P, 5) the official bins of each control point."""
     from model.charm import discretize
 
     v = torch.from_numpy(clamped(h, cfg))
     return torch.stack(
         [discretize(v[:, i], getattr(cfg, n)) for i, n in enumerate(PIECEWISE)], dim=1
     ).numpy()
+
+
+def charm_floor(h: rec.Hairstyle, cfg: CharmConfig) -> rec.Hairstyle:
+    """A hairstyle through the official bins and back (their centres): what the
+    representation alone loses."""
+    from model.charm import undiscretize
+
+    levels = torch.from_numpy(charm_levels(h, cfg))
+    back = torch.stack(
+        [undiscretize(levels[:, i], getattr(cfg, n)) for i, n in enumerate(PIECEWISE)], dim=1
+    ).numpy()
+    return replace(h, points=back[:, :3], width=back[:, 3], thickness=back[:, 4])

@@ -150,8 +150,13 @@ def generate(
 def as_generated(g: Generated):
     """The :class:`model.sample.Generated` of a CHARM generation (its strands as cards),
     to be scored and meshed as this project's are."""
+    from model.rules import EVENTS
     from model.sample import Generated as Cards
 
+    events = dict.fromkeys(EVENTS, 0)
+    # the official log: "MOS! step" for the head's MOS, a line per continuity MOS
+    events["mos"] = sum(line.startswith("MOS!") for line in g.log)
+    events["spline_stop"] = g.log.count("not continuous, mos")
     strands = g.strands()
     rows = np.concatenate(strands) if strands else np.zeros((0, 5), np.float32)
     return Cards(
@@ -160,6 +165,6 @@ def as_generated(g: Generated):
         thickness=rows[:, 4],
         card_length=np.array([len(s) for s in strands], dtype=np.int64),
         n_tokens=len(g.mos),
-        events={"copy": 0, "continuity_mos": g.log.count("not continuous, mos")},
+        events=events,
         ended="eos" if not g.not_eos.all() else "max_tokens",
     )

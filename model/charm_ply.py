@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from model.charm_config import CLOUD_POINTS
+from model.charm_data import official_cloud
 from model.charm_io import CheckpointError
 
 
@@ -25,7 +26,7 @@ def read_cloud(path: str | Path, n_points: int = CLOUD_POINTS) -> torch.Tensor:
     if not pcd.has_normals():
         raise CheckpointError(f"{path}: the points have no normals")
     nrm = np.asarray(pcd.normals, dtype=np.float32)
-    cloud = np.concatenate([2.0 * pts, nrm], axis=1)[:n_points]
+    cloud = official_cloud(np.concatenate([pts, nrm], axis=1)[:n_points])
     return torch.from_numpy(np.ascontiguousarray(cloud))[None]
 
 

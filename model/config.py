@@ -132,6 +132,17 @@ class TrainConfig:
     #: official training starts from (None: the seeded random encoder, frozen all the same)
     shape_vae: str | None = None
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, CharmConfig):
+            return
+        for name in ("mos_pos_weight", "eos_pos_weight"):
+            given, default = getattr(self, name), TrainConfig.__dataclass_fields__[name].default
+            if given not in (default, getattr(self.model, name)):
+                raise UserError(
+                    f"{name} {given}: the CHARM family reads its model block's "
+                    f"(model.{name}), as the official config holds it"
+                )
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["model"]["family"] = family_of(self.model)

@@ -17,6 +17,7 @@ import torch
 from model import checkpoint
 from model.charm import CharmNetwork
 from model.charm_config import CLOUD_POINTS
+from model.charm_data import charm_floor, official_cloud
 from model.data import hairstyle_sequence
 from model.sample import card_prefix, generate
 from model.tokenizer import decode_points, encode_points
@@ -70,8 +71,7 @@ def _charm_chunks(net, tests, clouds, cfg):
         raise UserError("the CHARM network generates without given cards (prefix_cards 0)")
     device = next(net.parameters()).device
     for i in range(len(tests)):
-        pc = _conditions(tests, clouds, [i], CLOUD_POINTS, cfg.seed)
-        pc[..., :3] *= 2.0
+        pc = official_cloud(_conditions(tests, clouds, [i], CLOUD_POINTS, cfg.seed)[0])
         g = charm_generate(
             net,
             torch.from_numpy(pc).to(device),
@@ -85,8 +85,6 @@ def _charm_chunks(net, tests, clouds, cfg):
 def scored_network(ckpt, official: dict | None, device) -> tuple[torch.nn.Module, Callable]:
     """The network of a checkpoint (this project's, of either family, or an official one)
     and its floor: a hairstyle through its representation and back."""
-    from model.charm_data import charm_floor
-
     existing_file(ckpt, "checkpoint")
     if official or not checkpoint.is_project_checkpoint(ckpt):
         from model.charm_io import load_network

@@ -156,7 +156,9 @@ def objective(model, batch, cfg: TrainConfig) -> tuple[torch.Tensor, dict]:
 def condition_parameters(model: torch.nn.Module) -> list[torch.nn.Parameter]:
     """The trainable parameters that carry the point cloud in (its gradient's norm is
     logged: is the cloud used at all?)."""
-    if hasattr(model, "to_cond_dim"):  # CHARM: the encoder is frozen, its projections train
+    from model.charm import CharmNetwork
+
+    if isinstance(model, CharmNetwork):  # the encoder is frozen, its projections train
         return [*model.to_cond_dim.parameters(), *model.to_cond_dim_head.parameters()]
     return list(model.condition.parameters())
 

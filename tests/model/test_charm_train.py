@@ -144,3 +144,12 @@ def test_evaluate_scores_an_official_checkpoint_beside_the_baselines(built, tmp_
     assert m["hairstyles"] == 2 and m["retrieval"]["chamfer"]["median"] > 0
     rows = [json.loads(line) for line in (ev / "rows.jsonl").read_text().splitlines()]
     assert all(r["tokens"] <= 60 for r in rows)
+
+
+def test_the_charm_familys_stop_weights_are_its_model_blocks():
+    """The official loss reads the MOS / EOS weights of its model block; a training-level
+    weight that would be ignored is refused with the key to set instead."""
+    assert load_config("charm_tiny", {"model": {"mos_pos_weight": 10.0}}).model.mos_pos_weight == 10
+    with pytest.raises(ValueError, match=r"model\.mos_pos_weight"):
+        load_config("charm_tiny", {"mos_pos_weight": 10.0})
+    assert load_config("cpu_tiny", {"mos_pos_weight": 10.0}).mos_pos_weight == 10
