@@ -39,9 +39,18 @@ stages:
     - synthesize.style_side_buns
     - synthesize.style_wavy_long
     - synthesize.style_hime
+    - synthesize.style_fringe
+    - synthesize.style_short_straight
     - synthesize.bangs_swept
     - synthesize.bangs_parted
     - synthesize.bangs_asymmetric
+    - synthesize.head_scale
+    - synthesize.length_scale
+    - synthesize.curl_scale
+    - synthesize.cards_scale
+    - synthesize.width_scale
+    - synthesize.spacing_scale
+    - synthesize.crown_scale
     outs:
     - ${synthesize.out}
   extract:

@@ -19,18 +19,30 @@ synthesize:
   share_no_hair: 0.01
   share_nan: 0.01
   share_duplicate: 0.02
-  # the style mix (relative weights) and the bang variants (shares; the rest straight)
-  style_long_straight: 0.1
-  style_bob: 0.25
-  style_short_spiky: 0.15
-  style_ponytail: 0.1
-  style_twin_tails: 0.1
-  style_side_buns: 0.1
-  style_wavy_long: 0.1
-  style_hime: 0.1
+  # the style mix (relative weights) and the bang variants (shares; the rest straight);
+  # the mix and the scales below: the fit of `python -m benchmarks.realism --folds 4` on
+  # the real files of ../shared/real-vroid (docs/benchmarks.md)
+  style_long_straight: 0.017
+  style_bob: 0.431
+  style_short_spiky: 0.017
+  style_ponytail: 0.017
+  style_twin_tails: 0.086
+  style_side_buns: 0.017
+  style_wavy_long: 0.086
+  style_hime: 0.086
+  style_fringe: 0.052       # only bangs and side locks are cards (the rest of the hair is not)
+  style_short_straight: 0.19
   bangs_swept: 0.25
   bangs_parted: 0.25
   bangs_asymmetric: 0.15
+  # the grammar's scales (1: as designed)
+  head_scale: 1.015
+  length_scale: 0.887
+  curl_scale: 1.138
+  cards_scale: 1.127
+  width_scale: 1.051
+  spacing_scale: 0.989
+  crown_scale: 1.27
 
 extract:
   out: data/extract

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import shutil
 import struct
@@ -24,8 +25,6 @@ CACHE = REPO / ".bench"
 def source_version(*folders: str) -> str:
     """A short hash of the Python sources under ``folders``: the key of a cached artifact
     those sources made, so an edit never reuses a stale one."""
-    import hashlib
-
     code = sorted(f for d in folders for f in (REPO / d).rglob("*.py"))
     return hashlib.sha256(b"".join(f.read_bytes() for f in code)).hexdigest()[:8]
 
@@ -47,18 +46,29 @@ def copy_project(dst: Path) -> Path:
     return dst
 
 
-def corpus(n: int, seed: int = 11, *, clean: bool = False) -> Path:
-    """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git).
-
-    The cache key hashes the generator and the shared modules it builds with (its cards
-    come from ``pipeline.geometry.cards``, their normals from ``pipeline.geometry.frames``), so a change
-    there makes a new corpus too."""
+def corpus_tag(n: int, seed: int, *, clean: bool = False, name: str = "") -> str:
+    """The cache name of :func:`corpus`'s corpus. It hashes the generator and the shared
+    modules it builds with (its cards come from ``pipeline.geometry.cards``, their
+    normals from ``pipeline.geometry.frames``) and params.yaml's ``synthesize``
+    section, so a change there makes a new corpus too."""
     version = source_version("stages/synthesize", "pipeline", "schemas")
-    tag = f"corpus-n{n}-s{seed}{'-clean' if clean else ''}-{version}"
-    out = CACHE / tag
+    version += "-" + hashlib.sha256(repr(default_params().synthesize).encode()).hexdigest()[:6]
+    return f"corpus-n{n}-s{seed}{'-clean' if clean else ''}{'-' + name if name else ''}-{version}"
+
+
+def corpus(
+    n: int, seed: int = 11, *, clean: bool = False, synth: dict | None = None, name: str = ""
+) -> Path:
+    """A generated corpus of ``n`` characters, cached under .bench/ (ignored by git);
+    ``synth`` overrides params.yaml's ``synthesize`` params, ``name`` tells such a corpus
+    apart in the cache (:func:`corpus_tag`)."""
+    if synth and not name:
+        raise ValueError("a corpus with synthesize overrides needs a name for its cache")
+    out = CACHE / corpus_tag(n, seed, clean=clean, name=name)
     if (out / "DONE").exists():
         return out
-    p = dataclasses.replace(default_params().synthesize, n=n, seed=seed)
+    base = default_params().synthesize
+    p = dataclasses.replace(base, **(synth or {}), n=n, seed=seed)
     if clean:
         zero = {
             f.name: 0.0

@@ -1,23 +1,32 @@
 """How much the embedded corpus looks like real VRoid hair, measured against real files.
 
     python -m benchmarks.realism [--real DIR] [--n 400] [--seed 11] [--points 2048]
+    python -m benchmarks.realism --folds K [--candidates 24] [--fit-seed 0]
 
 Builds every real file under ``--real`` (default ../shared/real-vroid, subfolders
 included) with every valid card kept (the recall and outlier gates off), and two
-generated corpora of ``--n`` clean characters (seeds ``--seed`` and ``--seed + 1``; cached
-under .bench/). Each hairstyle becomes a cloud of ``--points`` surface points of the mesh
-rebuilt from its control points, in metres (the shard row's ``norm_scale`` undone), moved
-so that the top centre of its bounding box is the origin.
+generated corpora of ``--n`` clean characters of params.yaml's ``synthesize`` (seeds
+``--seed`` and ``--seed + 1``; cached under .bench/). Each hairstyle becomes a cloud of
+``--points`` surface points of the mesh rebuilt from its control points, in metres (the
+shard row's ``norm_scale`` undone), moved so that the top centre of its bounding box is
+the origin.
 
 For each real hairstyle it prints the Chamfer distance to its nearest generated
 hairstyle divided by the hairstyle's own sampling floor (the Chamfer distance between two
 disjoint samples of its own surface, as many points each): 1 means a generated
 hairstyle as close as a second sample of itself. The in-distribution level is the same
-ratio for the hairstyles of the second generated corpus against the first. Then per-card
-statistics of the real and the generated hairstyles side by side (medians): points per
+ratio for the hairstyles of the second generated corpus against the first. Then the
+distributions of the real and the generated hairstyles side by side (medians): points per
 card, width, thickness, arc length, turning per metre (the angle between consecutive
 segments summed over a card, over its arc length), root height below the hair's top,
-tip direction (the y of the unit vector from root to tip), and cards per hairstyle.
+tip direction (the y of the unit vector from root to tip), cards per hairstyle, and the
+short / medium / long shares (:data:`LENGTH_BOUNDS`).
+
+With ``--folds K``, the grammar's params are fitted (:mod:`benchmarks.realism_fit`: a
+seeded search of ``--candidates``, then moment matching) and the fit cross-validated: the
+real files are dealt into K folds; each fold is measured with the fit made on the other
+folds alone. It prints the cross-validated median and worst beside the fit on all files
+and params.yaml's own, the fit's distribution table and its params.
 
 The last line is one JSON object with the figures.
 """
@@ -25,6 +34,7 @@ The last line is one JSON object with the figures.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import shutil
 import tempfile
@@ -34,13 +44,23 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from animehair.build import build
-from benchmarks.common import CACHE, REAL_VROID, corpus, in_process, parser, source_version
+from benchmarks import realism_fit as fit
+from benchmarks.common import (
+    CACHE,
+    REAL_VROID,
+    corpus,
+    corpus_tag,
+    in_process,
+    parser,
+    source_version,
+)
 from pipeline.dataset.readers import iter_hairstyles
 from pipeline.dataset.records import Hairstyle
 from pipeline.geometry.arrays import card_offsets
 from pipeline.geometry.cards import build_mesh
 from pipeline.geometry.surface import sample_points
-from pipeline.run.params import Params, default_params
+from pipeline.run.params import Params, SynthesizeParams, default_params
+from stages.synthesize import Kind, design_character
 
 #: the per-card statistics, in print order: (key, label, unit)
 CARD_STATS = (
@@ -108,13 +128,17 @@ class Cloud:
         self.coarse_tree = cKDTree(self.coarse)
 
 
-def clouds_of(hairstyles: list[Hairstyle], n: int) -> list[Cloud]:
+def clouds_of(hairstyles: list[Hairstyle], n: int, *, floors: bool = True) -> list[Cloud]:
+    """Each hairstyle's cloud and, with ``floors``, its sampling floor (a pool's clouds
+    need none)."""
     out = []
     for i, h in enumerate(hairstyles):
         pts = surface_cloud(h, n, seed=i)
-        half = surface_cloud(h, 2 * n, seed=10_000 + i)
-        a, b = half[:n], half[n:]  # two disjoint samples of the same surface
-        floor = chamfer_to(cKDTree(a), a, cKDTree(b), b)
+        floor = float("nan")
+        if floors:
+            half = surface_cloud(h, 2 * n, seed=10_000 + i)
+            a, b = half[:n], half[n:]  # two disjoint samples of the same surface
+            floor = chamfer_to(cKDTree(a), a, cKDTree(b), b)
         out.append(Cloud(h.ident.source, pts, cKDTree(pts), floor))
     return out
 
@@ -163,31 +187,54 @@ def medians(stats: dict[str, np.ndarray]) -> dict[str, float]:
     return {k: round(float(np.median(v)), 4) if len(v) else None for k, v in stats.items()}
 
 
-def main() -> None:
-    ap = parser(__doc__)
-    ap.add_argument("--real", default=str(REAL_VROID), help="folder of real hair files")
-    ap.add_argument("--n", type=int, default=400, help="generated characters per corpus")
-    ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--points", type=int, default=2048, help="surface points per cloud")
-    args = ap.parse_args()
-    params = in_process(every_card(default_params()))
-    version = source_version("stages", "pipeline", "schemas")
-    real_dir = Path(args.real).resolve()
-    with tempfile.TemporaryDirectory(prefix="realism-") as tmp:
-        real = built_hairstyles(real_dir, Path(tmp) / "real", params)
-    gen_params = in_process(default_params().replace(shards={"test_size": 0, "val_size": 0}))
-    generated = []
-    for seed in (args.seed, args.seed + 1):
-        root = corpus(args.n, seed=seed, clean=True)
-        out = CACHE / f"realism-n{args.n}-s{seed}-{version}"
-        generated.append(built_hairstyles(root, out, gen_params))
-    real_clouds = clouds_of(real, args.points)
-    pool = clouds_of(generated[0], args.points)
-    second = clouds_of(generated[1], args.points)
-    real_ratios = nearest_ratios(real_clouds, pool)
-    gen_ratios = nearest_ratios(second, pool)
+#: a hairstyle's length class by its drop (metres from its top to its lowest control
+#: point): short above 0.30 (the shoulders of a 1.6 m character), long from 0.45 (the chest)
+LENGTH_BOUNDS = (0.30, 0.45)
+LENGTH_NAMES = ("short", "medium", "long")
 
-    print(f"{len(real)} real hairstyles from {real_dir}, against {len(pool)} generated ones")
+
+def length_classes(hairstyles: list[Hairstyle]) -> np.ndarray:
+    drop = [float(np.ptp(h.points[:, 1])) / h.ident.norm_scale for h in hairstyles]
+    return np.searchsorted(LENGTH_BOUNDS, drop, side="right")
+
+
+def shares(classes: np.ndarray) -> np.ndarray:
+    return np.bincount(classes, minlength=len(LENGTH_NAMES)) / max(len(classes), 1)
+
+
+def print_distribution(
+    real: dict[str, float], real_shares: np.ndarray, gen: dict[str, float], gen_shares
+) -> None:
+    """Real and generated side by side: per-card medians, cards per hairstyle, shares."""
+    print(f"  {'':<30}{'real':>10}{'generated':>12}{'ratio':>8}")
+    for key, label, unit in (*CARD_STATS, ("cards", "cards per hairstyle", "")):
+        name = f"{label} ({unit})" if unit else label
+        ratio = gen[key] / real[key] if real[key] else float("nan")
+        print(f"  {name:<30}{real[key]:>10.4f}{gen[key]:>12.4f}{ratio:>8.2f}")
+    for name, r, g in zip(LENGTH_NAMES, real_shares, gen_shares, strict=True):
+        label = f"{name} share (points: gen - real)"
+        print(f"  {label:<30}{r:>10.2f}{g:>12.2f}{100 * (g - r):>+8.0f}")
+
+
+def generated_corpus(args, gen_params: Params, version: str, synth=None, name="", seed=None):
+    """A clean generated corpus of ``args.n`` characters, built (cached under .bench/)."""
+    seed = args.seed if seed is None else seed
+    tag = corpus_tag(args.n, seed, clean=True, name=name)
+    out = CACHE / f"realism-{tag.removeprefix('corpus-')}-{version}"
+    if (out / "DONE").exists():
+        return list(iter_hairstyles(out))
+    root = corpus(args.n, seed=seed, clean=True, synth=synth, name=name)
+    built = built_hairstyles(root, out, gen_params)
+    if name:  # a search candidate: its built hairstyles are all that is kept
+        shutil.rmtree(root)
+    return built
+
+
+def measure(real, real_clouds, generated, second, args) -> dict:
+    """Today's params.yaml against the real files: ratios, in-distribution level, table."""
+    pool = clouds_of(generated, args.points, floors=False)
+    real_ratios = nearest_ratios(real_clouds, pool)
+    gen_ratios = nearest_ratios(clouds_of(second, args.points), pool)
     print(f"  {'real hairstyle':<36}{'cards':>6}{'floor (mm)':>12}{'ratio':>8}  nearest")
     for c, h, (r, near) in zip(real_clouds, real, real_ratios, strict=True):
         cards = len(h.card_length)
@@ -199,38 +246,148 @@ def main() -> None:
         f"second generated corpus median {np.median(gr):.2f}, worst {gr.max():.2f} "
         f"({len(second)} hairstyles)"
     )
-    real_stats, gen_stats = card_stats(real), card_stats(generated[0])
+    real_stats, gen_stats = card_stats(real), card_stats(generated)
     mr, mg = medians(real_stats), medians(gen_stats)
+    sr, sg = shares(length_classes(real)), shares(length_classes(generated))
     print(
         f"\nper card, medians (real {len(real_stats['points'])} cards, generated "
-        f"{len(gen_stats['points'])}):"
+        f"{len(gen_stats['points'])}), and the length shares:"
     )
-    print(f"  {'':<30}{'real':>10}{'generated':>12}{'ratio':>8}")
-    for key, label, unit in (*CARD_STATS, ("cards", "cards per hairstyle", "")):
-        name = f"{label} ({unit})" if unit else label
-        ratio = mg[key] / mr[key] if mr[key] else float("nan")
-        print(f"  {name:<30}{mr[key]:>10.4f}{mg[key]:>12.4f}{ratio:>8.2f}")
-    print(
-        json.dumps(
-            {
-                "real": {
-                    "n": len(rr),
-                    "median_ratio": round(float(np.median(rr)), 3),
-                    "worst_ratio": round(float(rr.max()), 3),
-                    "per_file": {
-                        c.source: round(r, 3)
-                        for c, (r, _) in zip(real_clouds, real_ratios, strict=True)
-                    },
-                },
-                "generated": {
-                    "n": len(gr),
-                    "median_ratio": round(float(np.median(gr)), 3),
-                    "worst_ratio": round(float(gr.max()), 3),
-                },
-                "cards": {"real": mr, "generated": mg},
-            }
+    print_distribution(mr, sr, mg, sg)
+    return {
+        "real": {
+            "n": len(rr),
+            "median_ratio": round(float(np.median(rr)), 3),
+            "worst_ratio": round(float(rr.max()), 3),
+            "per_file": {
+                c.source: round(r, 3) for c, (r, _) in zip(real_clouds, real_ratios, strict=True)
+            },
+        },
+        "generated": {
+            "n": len(gr),
+            "median_ratio": round(float(np.median(gr)), 3),
+            "worst_ratio": round(float(gr.max()), 3),
+        },
+        "cards": {"real": mr, "generated": mg},
+        "length_shares": {"real": sr.round(3).tolist(), "generated": sg.round(3).tolist()},
+    }
+
+
+def style_of(p: SynthesizeParams, source: str) -> str:
+    """The style of a clean generated character (``vroid_<index>.vrm``), drawn again."""
+    index = int(Path(source).stem.rsplit("_", 1)[1])
+    rng = np.random.default_rng([p.seed, index])
+    return design_character(rng, index, Kind.CLEAN, p).style
+
+
+def scorer(real, real_clouds, args, gen_params: Params, version: str):
+    """``evaluate(overrides) -> Scored``: a candidate's corpus built and scored against
+    every real file; the scores are cached under .bench/ beside the built corpus."""
+    key = hashlib.sha256(repr([(c.source, c.points.shape) for c in real_clouds]).encode())
+    real_key = key.hexdigest()[:8]
+
+    def evaluate(overrides: dict[str, float]) -> fit.Scored:
+        name = fit.tag(overrides) if overrides else ""
+        cached = CACHE / (
+            f"realism-score-n{args.n}-s{args.seed}-{name or 'base'}-{version}-{real_key}.json"
         )
+        if cached.exists():
+            d = json.loads(cached.read_text())
+            ratios, shares_ = np.array(d["ratios"]), np.array(d["shares"])
+            return fit.Scored(overrides, ratios, d["medians"], shares_, d["nearest"])
+        hs = generated_corpus(args, gen_params, version, overrides, name)
+        pool = clouds_of(hs, args.points, floors=False)
+        near = nearest_ratios(real_clouds, pool)
+        ratios = np.array([r for r, _ in near])
+        p = dataclasses.replace(default_params().synthesize, **overrides, seed=args.seed)
+        styles = [style_of(p, source) for _, source in near]
+        med = {k: float(v) for k, v in medians(card_stats(hs)).items()}
+        sh = shares(length_classes(hs))
+        out = {"ratios": ratios.tolist(), "medians": med, "shares": sh.tolist(), "nearest": styles}
+        cached.write_text(json.dumps(out))
+        print(
+            f"  built {name or 'base':>8}: median {np.median(ratios):.2f}, worst "
+            f"{ratios.max():.2f}",
+            flush=True,
+        )
+        return fit.Scored(overrides, ratios, med, sh, styles)
+
+    return evaluate
+
+
+def search(real, real_clouds, args, gen_params: Params, version: str) -> dict:
+    """The fit of the grammar's params (benchmarks.realism_fit), cross-validated."""
+    base = default_params().synthesize
+    real_set = fit.RealSet([card_stats([h]) for h in real], length_classes(real))
+    evaluate = scorer(real, real_clouds, args, gen_params, version)
+    pool = [evaluate(c) for c in fit.candidates(base, args.candidates, args.fit_seed)]
+    fold_files = fit.folds(len(real), args.folds, args.fit_seed)
+    cv = fit.cross_validate(base, pool, real_set, fold_files, evaluate)
+    for f, (files, c) in enumerate(zip(fold_files, cv.fits, strict=True)):
+        held = cv.held[files]
+        print(
+            f"fold {f}: {len(files)} files held, fit on the other {len(real) - len(files)} "
+            f"({fit.tag(c.overrides)}); held median {np.median(held):.2f}, worst "
+            f"{held.max():.2f}: " + ", ".join(Path(real[i].ident.source).stem for i in files)
+        )
+    best = cv.fit_all
+    print(
+        f"\ncross-validated ({args.folds} folds): median {np.median(cv.held):.2f}, worst "
+        f"{cv.held.max():.2f}; fitted on all {len(real)} files: median "
+        f"{np.median(best.ratios):.2f}, worst {best.ratios.max():.2f}; params.yaml's own: "
+        f"median {np.median(pool[0].ratios):.2f}, worst {pool[0].ratios.max():.2f}"
     )
+    print("\nthe fit on all files, per card (medians), and the length shares:")
+    everyone = np.arange(len(real))
+    print_distribution(
+        medians(card_stats(real)), real_set.shares(everyone), best.medians, best.shares
+    )
+    params = fit.full(base, best.overrides)
+    print(f"\nsynthesize params of the fit on all files: {json.dumps(params)}")
+    return {
+        "folds": args.folds,
+        "candidates": args.candidates,
+        "cross_validated": {
+            "median_ratio": round(float(np.median(cv.held)), 3),
+            "worst_ratio": round(float(cv.held.max()), 3),
+            "per_file": {
+                c.source: round(float(r), 3) for c, r in zip(real_clouds, cv.held, strict=True)
+            },
+        },
+        "fit_all": {
+            "median_ratio": round(float(np.median(best.ratios)), 3),
+            "worst_ratio": round(float(best.ratios.max()), 3),
+            "synthesize": params,
+        },
+    }
+
+
+def main() -> None:
+    ap = parser(__doc__)
+    ap.add_argument("--real", default=str(REAL_VROID), help="folder of real hair files")
+    ap.add_argument("--n", type=int, default=400, help="generated characters per corpus")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--points", type=int, default=2048, help="surface points per cloud")
+    ap.add_argument("--folds", type=int, default=0, help="cross-validate a fit in K folds")
+    ap.add_argument("--candidates", type=int, default=24, help="the search's candidates")
+    ap.add_argument("--fit-seed", type=int, default=0, help="the search's and folds' seed")
+    args = ap.parse_args()
+    params = in_process(every_card(default_params()))
+    version = source_version("stages", "pipeline", "schemas")
+    real_dir = Path(args.real).resolve()
+    with tempfile.TemporaryDirectory(prefix="realism-") as tmp:
+        real = built_hairstyles(real_dir, Path(tmp) / "real", params)
+    real_clouds = clouds_of(real, args.points)
+    gen_params = in_process(default_params().replace(shards={"test_size": 0, "val_size": 0}))
+    print(f"{len(real)} real hairstyles from {real_dir}, against {args.n} generated ones")
+    if args.folds:
+        figures = search(real, real_clouds, args, gen_params, version)
+    else:
+        generated = [
+            generated_corpus(args, gen_params, version, seed=s) for s in (args.seed, args.seed + 1)
+        ]
+        figures = measure(real, real_clouds, *generated, args)
+    print(json.dumps(figures))
 
 
 if __name__ == "__main__":

@@ -66,10 +66,22 @@ class SynthesizeParams:
     style_side_buns: float
     style_wavy_long: float
     style_hime: float
+    style_fringe: float
+    style_short_straight: float
     #: shares of the bang variants; the rest are straight
     bangs_swept: float
     bangs_parted: float
     bangs_asymmetric: float
+    #: the grammar's scales (1: as designed): the head's radius, hair length below the
+    #: hair line, curl and wave, cards per group, card width, ring spacing (fewer points
+    #: per card above 1) and how far down the crown the roots start
+    head_scale: float
+    length_scale: float
+    curl_scale: float
+    cards_scale: float
+    width_scale: float
+    spacing_scale: float
+    crown_scale: float
 
 
 @dataclass(frozen=True)
@@ -324,6 +336,7 @@ def _section(cls, name: str, defaults: dict, values: dict | None, where: Path):
 _RANGES = (
     (lambda k: k.startswith(("share_", "bangs_")), lambda v: 0 <= v <= 1, "a share in [0, 1]"),
     (lambda k: k.startswith("style_"), lambda v: v >= 0, "a weight >= 0"),
+    (lambda k: k.endswith("_scale"), lambda v: 0 < v <= 10, "a scale in (0, 10]"),
     (lambda k: k.endswith(("tolerance", "quantum")), lambda v: v > 0, "a positive number"),
 )
 _KINDS = {float: "a number", int: "a whole number", str: "a string", bool: "true or false"}

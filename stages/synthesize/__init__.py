@@ -81,14 +81,22 @@ def draw_style(rng, p: SynthesizeParams) -> tuple[str, str]:
     return style, bangs
 
 
-def design_hairstyle(rng, scale: float, *, style: str, bangs: str) -> list[CardDesign]:
-    """The cards of a hairstyle of ``style`` (:mod:`.styles`), some bundled at a shared tip."""
+def design_hairstyle(
+    rng, scale: float, p: SynthesizeParams, *, style: str, bangs: str
+) -> list[CardDesign]:
+    """The cards of a hairstyle of ``style`` (:mod:`.styles`) with the grammar's scales of
+    ``p``, some bundled at a shared tip."""
     look = Look(
-        spacing=rng.uniform(0.008, 0.012) * scale,
-        width=rng.uniform(0.02, 0.034) * scale,
+        spacing=rng.uniform(0.008, 0.012) * scale * p.spacing_scale,
+        width=rng.uniform(0.02, 0.034) * scale * p.width_scale,
         thickness=rng.uniform(0.01, 0.018) * scale,
         tri_share=float(rng.uniform(0.0, 0.5)),
         volume=rng.uniform(0.004, 0.02) * scale,
+        head=p.head_scale,
+        length=p.length_scale,
+        curl=p.curl_scale,
+        cards=p.cards_scale,
+        crown=p.crown_scale,
     )
     designs = design_style(rng, style, bangs, scale, look)
     # bundles: 2-4 cards converging on one shared apex tip
@@ -121,10 +129,10 @@ def design_character(rng, index: int, kind: Kind, p: SynthesizeParams) -> Charac
     if kind == Kind.NO_HAIR:
         return char
     char.style, bangs = draw_style(rng, p)
-    char.cards = design_hairstyle(rng, scale, style=char.style, bangs=bangs)
+    char.cards = design_hairstyle(rng, scale, p, style=char.style, bangs=bangs)
     if kind == Kind.TOO_MANY_POINTS:
         while len(char.cards) < 145:  # enough cards, long enough, for > 6000 points in all
-            char.cards += design_hairstyle(rng, scale, style=char.style, bangs=bangs)
+            char.cards += design_hairstyle(rng, scale, p, style=char.style, bangs=bangs)
         for d in char.cards:
             if len(d.points) < 45:
                 n = 45

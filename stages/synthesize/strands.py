@@ -8,7 +8,7 @@ designs are the same on every CPU.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -128,13 +128,45 @@ def resample(dense: np.ndarray, n: int) -> np.ndarray:
 @dataclass(frozen=True)
 class Look:
     """What every card of one hairstyle shares: ring spacing, root width and thickness,
-    the share of triangle cards, and the hair's volume (its lift off the scalp)."""
+    the share of triangle cards, the hair's volume (its lift off the scalp), and the
+    grammar's scales of the corpus (``synthesize.*_scale``: 1 is as designed)."""
 
     spacing: float
     width: float
     thickness: float
     tri_share: float
     volume: float
+    head: float = 1.0
+    length: float = 1.0
+    curl: float = 1.0
+    cards: float = 1.0
+    crown: float = 1.0
+
+    def count(self, n: int) -> int:
+        """A group's card count ``n`` scaled by the corpus's cards scale (at least 1)."""
+        return max(1, round(n * self.cards))
+
+    def scaled(self, head: Head, st: Strand) -> Strand:
+        """``st`` with the corpus's scales: the root ``crown`` times as far down the
+        crown (on the scalp shell), the length below the hair line ``length`` times as
+        long, curl and wave ``curl`` times as strong. At 1 the strand itself."""
+        if self.length == self.crown == self.curl == 1.0:
+            return st
+        r = head.radius + st.lift
+        theta0 = st.theta0
+        if st.theta_exit > st.theta0:  # a root on the shell, not at a tie
+            theta0 = min(st.theta0 * self.crown, st.theta_exit)
+        on, on_new = (max(r * (st.theta_exit - t), 0.0) for t in (st.theta0, theta0))
+        length = st.length
+        if st.length > on:  # a free part below the hair line
+            length = on_new + (st.length - on) * self.length
+        return replace(
+            st,
+            theta0=theta0,
+            length=length,
+            curl=st.curl * self.curl,
+            wave_amp=st.wave_amp * self.curl,
+        )
 
 
 def card(
@@ -161,3 +193,8 @@ def card(
     if k is None:
         k = 3 if rng.random() < look.tri_share else 4
     return CardDesign(pts, w, t, k=k)
+
+
+def strand_card(rng, head: Head, look: Look, st: Strand, **kw) -> CardDesign:
+    """A card along strand ``st`` under the look's scales (:func:`card`'s ``kw``)."""
+    return card(rng, centreline(head, look.scaled(head, st)), look, **kw)

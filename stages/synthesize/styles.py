@@ -10,9 +10,13 @@ width). A style here is a mix of such groups laid on a head whose size varies:
 - ``bangs``: from the crown over the forehead (straight, swept, parted or asymmetric);
 - ``side``: locks in front of the ears;
 - ``tail``: ponytails and twin tails gathered at a tie and hanging from it, over a shell
-  slicked to the ties or, for some twin tails, over long hair;
-- ``bun``: cards wrapped round a sphere at the side of the head;
+  slicked to the ties or, for some twin tails, over long hair (:mod:`.gathered`);
+- ``bun``: cards wrapped round a sphere at the side of the head (:mod:`.gathered`);
 - ``ahoge``: a card that rises from the crown and arches over.
+
+The ``fringe`` style is the front alone (bangs and side locks): real files whose other hair
+is not cards, or not valid ones, give such hairstyles. ``short_straight`` is short hair
+hanging straight from the crown (a boy's cut, a blunt bob), where the bob curls under.
 
 Every card is a :class:`~stages.synthesize.design.CardDesign`: control points in metres,
 root first, widths and thicknesses per point. Only :mod:`pipeline.geometry.libm` and
@@ -23,11 +27,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from pipeline.geometry import libm
 from stages.synthesize.design import HEAD_CENTER, HEAD_RADIUS, CardDesign
-from stages.synthesize.strands import STEPS, UP, Head, Look, Strand, card, centreline
+from stages.synthesize.gathered import bun, tail
+from stages.synthesize.strands import Head, Look, Strand, strand_card
 
 #: the styles of the embedded corpus; ``synthesize.style_<name>`` is each one's share
 STYLES = (
@@ -39,13 +41,11 @@ STYLES = (
     "side_buns",
     "wavy_long",
     "hime",
+    "fringe",
+    "short_straight",
 )
 #: the bang variants; ``synthesize.bangs_<name>`` are the shares, the rest straight
 BANGS = ("swept", "parted", "asymmetric")
-
-
-def _arc(rng, head: Head, look: Look, st: Strand, **kw) -> CardDesign:
-    return card(rng, centreline(head, st), look, **kw)
 
 
 def on_scalp(head: Head, lift: float, theta0: float, theta_exit: float) -> float:
@@ -81,7 +81,7 @@ def shell(
             lift=lift,
             **{k: (v(rng) if callable(v) else v) for k, v in strand.items()},
         )
-        out.append(_arc(rng, head, look, st, width=width))
+        out.append(strand_card(rng, head, look, st, width=width))
     return out
 
 
@@ -93,7 +93,7 @@ def back_weight(phi: float) -> float:
 def bangs(rng, head: Head, look: Look, variant: str) -> list[CardDesign]:
     """Cards over the forehead, ending above the eyes (or over one, asymmetric)."""
     sc = head.scale
-    n = int(rng.integers(6, 15))
+    n = look.count(int(rng.integers(6, 15)))
     spread = rng.uniform(0.8, 1.25)
     part = rng.uniform(-0.5, 0.5)
     sweep_all = rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 0.7)
@@ -128,7 +128,7 @@ def bangs(rng, head: Head, look: Look, variant: str) -> list[CardDesign]:
             curl=rng.uniform(0.0, 0.5),
             sweep=sweep,
         )
-        out.append(_arc(rng, head, look, st, width=rng.uniform(0.8, 1.2)))
+        out.append(strand_card(rng, head, look, st, width=rng.uniform(0.8, 1.2)))
     return out
 
 
@@ -138,7 +138,7 @@ def side_locks(
     """Locks in front of the ears, on both sides, ``length`` below their hair line,
     turning ``drape`` towards the face as they fall."""
     out = []
-    per_side = int(rng.integers(1, 4))
+    per_side = look.count(int(rng.integers(1, 4)))
     for side in (-1.0, 1.0):
         for _ in range(per_side):
             theta0, theta_exit = rng.uniform(0.3, 0.8), rng.uniform(1.45, 1.75)
@@ -155,7 +155,7 @@ def side_locks(
                 fall=rng.uniform(0.0, 0.15),
                 **{k: (v(rng) if callable(v) else v) for k, v in strand.items()},
             )
-            out.append(_arc(rng, head, look, st))
+            out.append(strand_card(rng, head, look, st))
     return out
 
 
@@ -175,66 +175,7 @@ def ahoge(rng, head: Head, look: Look) -> list[CardDesign]:
             fall=rng.uniform(0.6, 1.4),
         )
         # its tip may come nearer the crown than its root: a diamond, reversible exactly
-        out.append(_arc(rng, head, look, st, width=0.6, taper=0.9, apex=1.0, k=4))
-    return out
-
-
-def tail(
-    rng,
-    head: Head,
-    look: Look,
-    phi: float,
-    theta: float,
-    n: int,
-    length: float,
-    *,
-    flare: float = 0.1,
-    wave: float = 0.0,
-) -> list[CardDesign]:
-    """``n`` cards gathered at a tie (azimuth ``phi``, polar ``theta`` on the scalp),
-    leaving it outwards and hanging."""
-    out = []
-    for _ in range(n):
-        jit_t, jit_p = rng.normal(0.0, 0.08), rng.normal(0.0, 0.08)
-        st = Strand(
-            theta0=theta + jit_t,
-            phi0=phi + jit_p,
-            length=length * rng.uniform(0.75, 1.1),
-            theta_exit=theta + jit_t,
-            lift=look.volume * 1.5,
-            takeoff=rng.uniform(0.2, 0.6),
-            droop=rng.uniform(0.03, 0.08),
-            fall=flare + rng.normal(0.0, 0.08),
-            curl=rng.uniform(-0.3, 0.4),
-            sweep=rng.normal(0.0, 0.15),
-            wave_amp=wave * rng.uniform(0.5, 1.5) * head.scale,
-            wave_freq=rng.uniform(1.0, 3.0),
-            wave_phase=rng.uniform(0.0, 2 * math.pi),
-        )
-        out.append(_arc(rng, head, look, st, width=rng.uniform(0.8, 1.3)))
-    return out
-
-
-def bun(rng, head: Head, look: Look, phi: float, theta: float) -> list[CardDesign]:
-    """Cards wrapped round a sphere that sits on the scalp at (``theta``, ``phi``)."""
-    rb = rng.uniform(0.035, 0.055) * head.scale
-    axis = np.array(
-        [math.sin(theta) * math.sin(phi), math.cos(theta), math.sin(theta) * math.cos(phi)]
-    )
-    centre = head.center + axis * (head.radius + 0.6 * rb)
-    u = np.cross(axis, UP if abs(axis[1]) < 0.9 else np.array([1.0, 0.0, 0.0]))
-    u /= np.linalg.norm(u)
-    w = np.cross(axis, u)
-    n = int(rng.integers(8, 15))
-    out = []
-    for i in range(n):
-        psi = 2 * math.pi * (i + rng.uniform(0.3, 0.7)) / n
-        t = np.linspace(rng.uniform(0.25, 0.5), rng.uniform(2.3, 2.9), STEPS + 1)
-        radial = math.cos(psi) * u + math.sin(psi) * w
-        rr = rb * rng.uniform(1.0, 1.15)
-        pts = centre + rr * (libm.cos(t)[:, None] * -axis + libm.sin(t)[:, None] * radial)
-        # round the bun, both ends on it: diamonds, whichever end the data path calls root
-        out.append(card(rng, pts, look, width=rng.uniform(0.9, 1.3), taper=0.5, k=4))
+        out.append(strand_card(rng, head, look, st, width=0.6, taper=0.9, apex=1.0, k=4))
     return out
 
 
@@ -279,9 +220,9 @@ def long_shell(
 def design_style(rng, style: str, bang_variant: str, scale: float, look: Look) -> list[CardDesign]:
     """The cards of one hairstyle of ``style`` (metres, a character of ``scale``)."""
     sc = scale
-    head = Head(HEAD_CENTER * sc, HEAD_RADIUS * sc * rng.uniform(0.93, 1.08), sc)
+    head = Head(HEAD_CENTER * sc, HEAD_RADIUS * sc * rng.uniform(0.93, 1.08) * look.head, sc)
     cards: list[CardDesign] = []
-    n_shell = int(rng.integers(28, 56))
+    n_shell = look.count(int(rng.integers(28, 56)))
     if style in ("long_straight", "wavy_long", "hime"):
         wavy = style == "wavy_long"
         hair, long_len, wave = long_shell(rng, head, look, n_shell, wavy=wavy)
@@ -313,12 +254,33 @@ def design_style(rng, style: str, bang_variant: str, scale: float, look: Look) -
         if style == "side_buns":
             theta, phi = rng.uniform(0.55, 0.95), rng.uniform(1.0, 1.8)
             cards += bun(rng, head, look, phi, theta) + bun(rng, head, look, -phi, theta)
+    elif style == "fringe":  # the back's hair is no cards: bangs in 2-3 layers, side locks
+        cards += side_locks(rng, head, look, rng.uniform(0.02, 0.1) * sc)
+        for _ in range(int(rng.integers(1, 3))):
+            cards += bangs(rng, head, look, "straight")
+    elif style == "short_straight":  # short hair hanging straight: a boy's cut, a blunt bob
+        cut = rng.uniform(0.03, 0.12) * sc
+        cards += shell(
+            rng,
+            head,
+            look,
+            n_shell,
+            phi_from=0.9,
+            phi_to=2 * math.pi - 0.9,
+            length=lambda phi: cut * (0.7 + 0.3 * back_weight(phi)),
+            exit_=lambda phi: 1.5 + 0.5 * back_weight(phi),
+            droop=lambda g: g.uniform(0.02, 0.06),
+            fall=lambda g: g.uniform(-0.05, 0.2),
+            curl=lambda g: g.uniform(-0.1, 0.4),
+            width=rng.uniform(0.9, 1.3),
+        )
+        cards += side_locks(rng, head, look, cut * rng.uniform(0.8, 1.3))
     elif style == "short_spiky":
         cards += shell(
             rng,
             head,
             look,
-            n_shell + 10,
+            n_shell + look.count(10),
             phi_from=0.9,
             phi_to=2 * math.pi - 0.9,
             length=lambda phi: rng.uniform(0.03, 0.09) * sc,
@@ -350,11 +312,18 @@ def design_style(rng, style: str, bang_variant: str, scale: float, look: Look) -
         if style == "ponytail":
             theta = rng.uniform(1.1, 1.9)
             cards += tail(
-                rng, head, look, math.pi, theta, int(rng.integers(10, 22)), tail_len, wave=wave
+                rng,
+                head,
+                look,
+                math.pi,
+                theta,
+                look.count(int(rng.integers(10, 22))),
+                tail_len,
+                wave=wave,
             )
         else:
             theta, phi = rng.uniform(0.4, 1.1), rng.uniform(1.4, 2.3)
-            count = int(rng.integers(6, 17))
+            count = look.count(int(rng.integers(6, 17)))
             wild = rng.random() < 0.3  # wide, curling tails
             flare = rng.uniform(0.5, 1.0) if wild else rng.uniform(0.0, 0.2)
             if wild:

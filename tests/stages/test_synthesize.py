@@ -133,3 +133,83 @@ def test_every_style_is_found_exactly_by_the_data_path(style, tmp_path):
         err = card_errors(h, truths[src])
         assert max(err["position"], err["width"], err["thickness"]) < TRUTH_TOL, (src, err)
         assert err["shapes_match"] and err["apex_match"], (src, err)
+
+
+def _designs(**scales):
+    """40 clean characters under params.yaml's grammar with ``scales``."""
+    import dataclasses
+
+    from stages.synthesize import design_character
+
+    p = dataclasses.replace(small_params(n=40, seed=9).synthesize, **scales)
+    rngs = (np.random.default_rng([p.seed, i]) for i in range(40))
+    return [design_character(rng, i, Kind.CLEAN, p) for i, rng in enumerate(rngs)]
+
+
+def _turning(d):
+    seg = np.diff(d.points, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    u = seg / length[:, None]
+    return np.arccos(np.clip((u[:-1] * u[1:]).sum(1), -1, 1)).sum() / length.sum()
+
+
+#: per card (metres): the quantity each scale must move
+PER_CARD = {
+    "arc": lambda d: np.linalg.norm(np.diff(d.points, axis=0), axis=1).sum(),
+    "turning": _turning,
+    "points": lambda d: len(d.points),
+    "root_y": lambda d: d.points[0, 1],
+}
+#: per character
+PER_CHAR = {
+    "cards": lambda c: len(c.cards),
+    "x_extent": lambda c: np.ptp(np.concatenate([d.points[:, 0] for d in c.cards])),
+}
+
+
+def _median(chars, what):
+    if what in PER_CHAR:
+        return float(np.median([PER_CHAR[what](c) for c in chars]))
+    return float(np.median([PER_CARD[what](d) for c in chars for d in c.cards]))
+
+
+@pytest.mark.parametrize(
+    ("scale", "value", "what", "bound"),
+    [
+        ("length_scale", 1.4, "arc", 1.08),  # the part on the scalp stays
+        ("curl_scale", 1.6, "turning", 1.02),  # droop and take-off bend cards too
+        ("spacing_scale", 1.3, "points", 0.85),
+        ("cards_scale", 1.3, "cards", 1.15),
+        ("head_scale", 1.15, "x_extent", 1.05),
+    ],
+)
+def test_a_grammar_scale_moves_what_it_names(scale, value, what, bound):
+    """Each ``synthesize.*_scale`` (the fit of ``benchmarks.realism --folds`` moves them)
+    moves its own quantity the way its name says: the median's ratio passes ``bound``
+    (above a bound over 1, below one under 1)."""
+    base = _median(_designs(**{scale: 1.0}), what)
+    scaled = _median(_designs(**{scale: value}), what)
+    ratio = scaled / base
+    assert ratio > bound if bound > 1 else ratio < bound, (base, scaled)
+
+
+def test_the_width_and_crown_scales():
+    base = _designs(width_scale=1.0, crown_scale=1.0)
+    # the same draws: only the widths change, by the factor exactly
+    for a, b in zip(base, _designs(width_scale=1.2, crown_scale=1.0), strict=True):
+        assert [len(d.points) for d in a.cards] == [len(d.points) for d in b.cards]
+        for da, db in zip(a.cards, b.cards, strict=True):
+            np.testing.assert_array_equal(da.points, db.points)
+            np.testing.assert_allclose(db.width, 1.2 * da.width, rtol=1e-12)
+    # roots further down the crown
+    lower = _designs(width_scale=1.0, crown_scale=1.5)
+    assert _median(lower, "root_y") < _median(base, "root_y") - 0.005
+
+
+def test_a_scale_out_of_range_is_refused(tmp_path):
+    from pipeline.run.errors import UserError
+    from pipeline.run.params import load_params
+
+    (tmp_path / "params.yaml").write_text("synthesize:\n  curl_scale: 0\n")
+    with pytest.raises(UserError, match=r"synthesize.curl_scale.*a scale in \(0, 10\]"):
+        load_params(tmp_path / "params.yaml")
