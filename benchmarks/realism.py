@@ -280,7 +280,7 @@ def style_of(p: SynthesizeParams, source: str) -> str:
     return design_character(rng, index, Kind.CLEAN, p).style
 
 
-def scorer(real, real_clouds, args, gen_params: Params, version: str):
+def scorer(real_clouds, args, gen_params: Params, version: str):
     """``evaluate(overrides) -> Scored``: a candidate's corpus built and scored against
     every real file; the scores are cached under .bench/ beside the built corpus."""
     key = hashlib.sha256(repr([(c.source, c.points.shape) for c in real_clouds]).encode())
@@ -319,7 +319,7 @@ def search(real, real_clouds, args, gen_params: Params, version: str) -> dict:
     """The fit of the grammar's params (benchmarks.realism_fit), cross-validated."""
     base = default_params().synthesize
     real_set = fit.RealSet([card_stats([h]) for h in real], length_classes(real))
-    evaluate = scorer(real, real_clouds, args, gen_params, version)
+    evaluate = scorer(real_clouds, args, gen_params, version)
     pool = [evaluate(c) for c in fit.candidates(base, args.candidates, args.fit_seed)]
     fold_files = fit.folds(len(real), args.folds, args.fit_seed)
     cv = fit.cross_validate(base, pool, real_set, fold_files, evaluate)
