@@ -37,12 +37,12 @@ synthesize:
   bangs_asymmetric: 0.15
   # the grammar's scales (1: as designed)
   head_scale: 1.015
-  length_scale: 0.887
-  curl_scale: 1.138
-  cards_scale: 1.127
-  width_scale: 1.051
-  spacing_scale: 0.989
-  crown_scale: 1.27
+  length_scale: 0.925
+  curl_scale: 1.245
+  cards_scale: 1.119
+  width_scale: 1.053
+  spacing_scale: 0.951
+  crown_scale: 1.257
 
 extract:
   out: data/extract

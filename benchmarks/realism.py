@@ -327,11 +327,12 @@ def search(real, real_clouds, args, gen_params: Params, version: str) -> dict:
         held = cv.held[files]
         print(
             f"fold {f}: {len(files)} files held, fit on the other {len(real) - len(files)} "
-            f"({fit.tag(c.overrides)}); held median {np.median(held):.2f}, worst "
+            f"({fit.tag(c.overrides)}, {c.step}); held median {np.median(held):.2f}, worst "
             f"{held.max():.2f}: " + ", ".join(Path(real[i].ident.source).stem for i in files)
         )
     best = cv.fit_all
     print(
+        f"\nthe fit on all files: {fit.tag(best.overrides)}, {best.step}"
         f"\ncross-validated ({args.folds} folds): median {np.median(cv.held):.2f}, worst "
         f"{cv.held.max():.2f}; fitted on all {len(real)} files: median "
         f"{np.median(best.ratios):.2f}, worst {best.ratios.max():.2f}; params.yaml's own: "

@@ -1,16 +1,17 @@
 """The grammar's params fitted to real hair, and the fit cross-validated.
 
-A fit, on a set of real files, has two steps, and sees no file outside the set:
+A fit, on a set of real files, sees no file outside the set:
 
 1. a seeded random search: ``candidates`` draws grammar params (the scales and the style
    mix of ``synthesize``) around params.yaml's without looking at any file; each one's
    corpus is built and scored once (the pool is shared by every fit); the fit starts
    from the candidate with the best score on its files;
 2. the style mix: each style's weight becomes the share of its files whose nearest
-   generated hairstyle is of that style (with a prior of half a file per style), built
-   and scored;
-3. moment matching: each scale moves by the ratio of its files' per-card median to the
-   corpus's (``MATCHED``), built and scored; the fit is the best-scoring of the three.
+   generated hairstyle is of that style (with a prior of one file per style, the weight
+   kept for hair the set does not show), built and scored;
+3. moment matching from the better of the two: each scale moves by the ratio of its
+   files' per-card median to the corpus's (``MATCHED``), built and scored; the fit is the
+   best-scoring of the three.
 
 A fold's fit is made on the other folds' files, then the held fold is measured with it;
 the fit on all files is the params to put in params.yaml.
@@ -86,6 +87,7 @@ class Scored:
     medians: dict[str, float]
     shares: np.ndarray
     nearest: list[str]  # the style of every real file's nearest generated hairstyle
+    step: str = ""  # which of a fit's steps it is (a fit's result)
 
 
 @dataclasses.dataclass
@@ -163,8 +165,9 @@ MATCHED = {
 #: the moment-matching steps (one); a factor's move per step is capped (a quarter either way)
 MATCH_STEPS = 1
 MAX_MOVE = 1.25
-#: the style mix's prior: half a file's worth of nearest hairstyles per style
-MIX_PRIOR = 0.5
+#: the style mix's prior: one file's worth of nearest hairstyles per style, so that a
+#: style no fitted file is nearest to keeps a share for the files it might serve
+MIX_PRIOR = 1.0
 
 
 def full(base: SynthesizeParams, overrides: dict[str, float]) -> dict[str, float]:
@@ -203,8 +206,10 @@ def fit(
 ) -> Scored:
     """The fit on ``files`` alone: the pool's best, its style mix, then moment matching.
     ``evaluate(overrides) -> Scored`` builds and scores a corpus (cached)."""
-    steps = [min(pool, key=lambda c: score(c, real, files))]
-    steps.append(evaluate(mixed(base, steps[-1], files)))
-    for _ in range(MATCH_STEPS):
-        steps.append(evaluate(matched(base, steps[-1], real, files)))
-    return min(steps, key=lambda c: score(c, real, files))
+    start = min(pool, key=lambda c: score(c, real, files))
+    steps = {"searched": start, "mixed": evaluate(mixed(base, start, files))}
+    for k in range(MATCH_STEPS):
+        best = min(steps.values(), key=lambda c: score(c, real, files))
+        steps[f"matched {k + 1}"] = evaluate(matched(base, best, real, files))
+    step = min(steps, key=lambda k: score(steps[k], real, files))
+    return dataclasses.replace(steps[step], step=step)

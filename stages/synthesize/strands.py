@@ -46,7 +46,8 @@ class Strand:
     curling under). ``sweep`` turns the card sideways (azimuth change over its length),
     ``wave_amp`` / ``wave_freq`` waves it from side to side. ``flat`` (0-1) presses the
     free part's outward lean towards the face's plane: long hair lying on the back,
-    fanning sideways rather than standing off it.
+    fanning sideways rather than standing off it; ``lean`` moves the free part back (-z)
+    by that many metres per metre it falls: hair lying on a back that is behind the head.
     """
 
     theta0: float
@@ -64,6 +65,7 @@ class Strand:
     wave_freq: float = 0.0
     wave_phase: float = 0.0
     flat: float = 0.0
+    lean: float = 0.0
 
 
 def _out(phi: np.ndarray) -> np.ndarray:
@@ -104,6 +106,8 @@ def centreline(head: Head, st: Strand) -> np.ndarray:
         if st.flat:
             out[:, 2] *= 1.0 - st.flat
         step = ds * (libm.sin(gamma)[:, None] * out - libm.cos(gamma)[:, None] * UP)
+        if st.lean:
+            step[:, 2] -= st.lean * np.maximum(-step[:, 1], 0.0)
         # the root is always on the shell (s = 0 <= on_len): the free part starts there
         pts[free] = pts[np.flatnonzero(on)[-1]] + np.cumsum(step, axis=0)
     if st.wave_amp:

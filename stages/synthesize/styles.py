@@ -192,6 +192,7 @@ def long_shell(
     # half the time the hair lies on the back, fanning sideways, as long hair does over a
     # body; otherwise it stands off the head and falls free
     flat = rng.uniform(0.6, 0.95) if rng.random() < 0.5 else 0.0
+    lean = rng.uniform(0.1, 0.5)  # and it drifts back as it falls, over the back
 
     def length(phi):
         tier = rng.choice([0.65, 1.0]) if layered else 1.0
@@ -207,6 +208,7 @@ def long_shell(
         length=length,
         exit_=lambda phi: 1.7 + 0.5 * back_weight(phi),
         flat=flat,
+        lean=lean,
         droop=lambda g: g.uniform(0.02, 0.05),
         fall=lambda g: g.uniform(0.0, 0.05) + spread,
         curl=lambda g: g.uniform(-0.2, 0.4),

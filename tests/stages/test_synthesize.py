@@ -213,3 +213,23 @@ def test_a_scale_out_of_range_is_refused(tmp_path):
     (tmp_path / "params.yaml").write_text("synthesize:\n  curl_scale: 0\n")
     with pytest.raises(UserError, match=r"synthesize.curl_scale.*a scale in \(0, 10\]"):
         load_params(tmp_path / "params.yaml")
+
+
+def test_a_lean_moves_hair_back_by_what_it_falls():
+    """``Strand.lean``: below the hair line the card drifts back (-z) ``lean`` metres per
+    metre it falls; on the scalp, and across, it moves nothing."""
+    import dataclasses
+
+    from stages.synthesize.strands import Head, Strand, centreline
+
+    head = Head(np.zeros(3), 0.1, 1.0)
+    st = Strand(theta0=0.3, phi0=np.pi / 2, length=0.6, theta_exit=1.7, fall=0.2)
+    plain, leaning = centreline(head, st), centreline(head, dataclasses.replace(st, lean=0.4))
+    np.testing.assert_array_equal(plain[:, :2], leaning[:, :2])
+    # the arc on the scalp: its radius times the polar angle it runs, 0.3 to 1.7
+    on_scalp = np.linspace(0.0, st.length, len(plain)) <= 0.1 * (1.7 - 0.3)
+    drift = leaning[:, 2] - plain[:, 2]
+    np.testing.assert_array_equal(drift[on_scalp], 0.0)
+    y_exit = plain[on_scalp, 1][-1]
+    assert np.all(np.diff(plain[~on_scalp, 1]) < 0)  # it falls all the way
+    np.testing.assert_allclose(drift[~on_scalp], -0.4 * (y_exit - plain[~on_scalp, 1]))
