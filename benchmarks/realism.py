@@ -216,11 +216,17 @@ def print_distribution(
         print(f"  {label:<30}{r:>10.2f}{g:>12.2f}{100 * (g - r):>+8.0f}")
 
 
+def built_tag(args, seed: int, name: str, version: str) -> str:
+    """The cache name of a built generated corpus and of its scores: the generated
+    corpus's own (params.yaml's ``synthesize`` included) and the data path's sources."""
+    tag = corpus_tag(args.n, seed, clean=True, name=name)
+    return f"realism-{tag.removeprefix('corpus-')}-{version}"
+
+
 def generated_corpus(args, gen_params: Params, version: str, synth=None, name="", seed=None):
     """A clean generated corpus of ``args.n`` characters, built (cached under .bench/)."""
     seed = args.seed if seed is None else seed
-    tag = corpus_tag(args.n, seed, clean=True, name=name)
-    out = CACHE / f"realism-{tag.removeprefix('corpus-')}-{version}"
+    out = CACHE / built_tag(args, seed, name, version)
     if (out / "DONE").exists():
         return list(iter_hairstyles(out))
     root = corpus(args.n, seed=seed, clean=True, synth=synth, name=name)
@@ -288,9 +294,7 @@ def scorer(real_clouds, args, gen_params: Params, version: str):
 
     def evaluate(overrides: dict[str, float]) -> fit.Scored:
         name = fit.tag(overrides) if overrides else ""
-        cached = CACHE / (
-            f"realism-score-n{args.n}-s{args.seed}-{name or 'base'}-{version}-{real_key}.json"
-        )
+        cached = CACHE / f"{built_tag(args, args.seed, name, version)}-score-{real_key}.json"
         if cached.exists():
             d = json.loads(cached.read_text())
             ratios, shares_ = np.array(d["ratios"]), np.array(d["shares"])

@@ -20,6 +20,7 @@ the fit on all files is the params to put in params.yaml.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 
 import numpy as np
@@ -69,8 +70,6 @@ def candidates(base: SynthesizeParams, n: int, seed: int) -> list[dict[str, floa
 
 def tag(overrides: dict[str, float]) -> str:
     """A short, stable name of a candidate's overrides (its cache key)."""
-    import hashlib
-
     if not overrides:
         return "base"
     text = json.dumps(overrides, sort_keys=True).encode()
