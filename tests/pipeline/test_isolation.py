@@ -13,6 +13,7 @@ import json
 import shutil
 
 import numpy as np
+from dask import config as dask_config
 
 import schemas
 from animehair.build import build
@@ -57,7 +58,10 @@ def test_a_worker_killed_by_a_file_costs_only_that_file(tmp_path):
 
     reference = build(alone, tmp_path / "ref", params)  # in this process, no hog
     dask = params.replace(execution={"workers": 2, "memory_limit": "350MB"})
-    metrics = build(corpus, tmp_path / "out", dask)
+    # a nanny samples its worker's memory every 100 ms by default: alone in its task, the
+    # hog can be read and dropped between two samples, and the worker then lives
+    with dask_config.set({"distributed.worker.memory.monitor-interval": "5ms"}):
+        metrics = build(corpus, tmp_path / "out", dask)
 
     rows = schemas.read_table(tmp_path / "out" / "report.parquet", schemas.REPORT_SCHEMA)
     by_source = {r["source"]: r for r in rows.to_pylist()}
