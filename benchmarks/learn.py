@@ -1,12 +1,13 @@
 """Does the model learn the distribution? Train on a generated corpus, judge on test hairstyles.
 
     python -m benchmarks.learn [--minutes 30] [--n 1000] [--tests 100] [--seeds 3] [--docs]
+                               [--first-seed 0]
     python -m benchmarks.learn --reuse-model [--seeds K] [--prefix-cards K]   # the last models
 
 Synthesizes ``--n`` characters (not timed, cached under .bench/), builds them on the
-stages' Dask cluster, and for each of ``--seeds`` training seeds trains the preset for
-``--minutes`` of wall clock on this machine. Then, per seed, a protocol that cannot
-flatter the model:
+stages' Dask cluster, and for each of ``--seeds`` training seeds (counting from
+``--first-seed``) trains the preset for ``--minutes`` of wall clock on this machine.
+Then, per seed, a protocol that cannot flatter the model:
 
 - the sampling settings (:data:`CANDIDATES`, greedy decoding and its variants) are
   chosen on ``--val`` validation hairstyles by their median Chamfer distance to the
@@ -266,6 +267,7 @@ def main() -> None:
     ap.add_argument("--tests", type=int, default=100)
     ap.add_argument("--val", type=int, default=40, help="validation hairstyles for the choice")
     ap.add_argument("--seeds", type=int, default=3, help="training seeds")
+    ap.add_argument("--first-seed", type=int, default=0, help="the first training seed")
     ap.add_argument("--batch", type=int, default=20, help="hairstyles generated together")
     # cpu_tiny, not cpu_small: in 30 minutes of these 2 cores it makes more steps and
     # scored better on every figure (docs/experiments.md)
@@ -311,7 +313,7 @@ def main() -> None:
     docs = REPO / "docs" if args.docs else CACHE / "learn"
     docs.mkdir(parents=True, exist_ok=True)
     per_seed = []
-    for seed in range(args.seeds):
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
         cfg = load_config(args.preset, {**json.loads(args.override), "seed": seed})
         out = Path(args.model) / f"seed{seed}"
         # what the model was trained on and how: a model is reused only for the same

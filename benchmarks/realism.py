@@ -23,7 +23,8 @@ tip direction (the y of the unit vector from root to tip), cards per hairstyle, 
 short / medium / long shares (:data:`LENGTH_BOUNDS`).
 
 With ``--folds K``, the grammar's params are fitted (:mod:`benchmarks.realism_fit`: a
-seeded search of ``--candidates``, then moment matching) and the fit cross-validated: the
+seeded search of ``--candidates`` around the grammar's own params, never params.yaml's,
+then the style mix and moment matching) and the fit cross-validated: the
 real files are dealt into K folds; each fold is measured with the fit made on the other
 folds alone. It prints the cross-validated median and worst beside the fit on all files
 and params.yaml's own, the fit's distribution table and its params.
@@ -41,10 +42,10 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from animehair.build import build
 from benchmarks import realism_fit as fit
+from benchmarks.clouds import clouds_of, nearest_ratios
 from benchmarks.common import (
     CACHE,
     REAL_VROID,
@@ -57,8 +58,6 @@ from benchmarks.common import (
 from pipeline.dataset.readers import iter_hairstyles
 from pipeline.dataset.records import Hairstyle
 from pipeline.geometry.arrays import card_offsets
-from pipeline.geometry.cards import build_mesh
-from pipeline.geometry.surface import sample_points
 from pipeline.run.params import Params, SynthesizeParams, default_params
 from stages.synthesize import Kind, design_character
 
@@ -88,71 +87,6 @@ def built_hairstyles(input_dir: Path, out: Path, params: Params) -> list[Hairsty
         build(input_dir, out, params, pointclouds=False)
         (out / "DONE").write_text("ok\n")
     return list(iter_hairstyles(out))
-
-
-def surface_cloud(h: Hairstyle, n: int, seed: int) -> np.ndarray:
-    """``n`` surface points of the rebuilt mesh, metres, bounding-box top centre at 0."""
-    mesh = build_mesh(h.points, h.width, h.thickness, h.card_length)
-    pts = sample_points(mesh.vertices, mesh.faces, n, seed) / h.ident.norm_scale
-    return pts - top_centre(pts)
-
-
-def top_centre(pts: np.ndarray) -> np.ndarray:
-    lo, hi = pts.min(0), pts.max(0)
-    return np.array([(lo[0] + hi[0]) / 2, hi[1], (lo[2] + hi[2]) / 2])
-
-
-def chamfer_to(tree_a: cKDTree, a: np.ndarray, tree_b: cKDTree, b: np.ndarray) -> float:
-    """The sum of the two directed mean nearest-neighbour distances."""
-    return float(tree_b.query(a)[0].mean() + tree_a.query(b)[0].mean())
-
-
-#: the coarse pass ranks the pool on every ``COARSE``-th point of each cloud; the
-#: ``SHORTLIST`` nearest are then measured in full. The ratio printed can only be larger
-#: than the exhaustive search's (when the true nearest misses the shortlist), never smaller
-COARSE = 8
-SHORTLIST = 16
-
-
-@dataclasses.dataclass
-class Cloud:
-    source: str
-    points: np.ndarray
-    tree: cKDTree
-    floor: float
-    coarse: np.ndarray = dataclasses.field(init=False)
-    coarse_tree: cKDTree = dataclasses.field(init=False)
-
-    def __post_init__(self):
-        self.coarse = self.points[::COARSE]
-        self.coarse_tree = cKDTree(self.coarse)
-
-
-def clouds_of(hairstyles: list[Hairstyle], n: int, *, floors: bool = True) -> list[Cloud]:
-    """Each hairstyle's cloud and, with ``floors``, its sampling floor (a pool's clouds
-    need none)."""
-    out = []
-    for i, h in enumerate(hairstyles):
-        pts = surface_cloud(h, n, seed=i)
-        floor = float("nan")
-        if floors:
-            half = surface_cloud(h, 2 * n, seed=10_000 + i)
-            a, b = half[:n], half[n:]  # two disjoint samples of the same surface
-            floor = chamfer_to(cKDTree(a), a, cKDTree(b), b)
-        out.append(Cloud(h.ident.source, pts, cKDTree(pts), floor))
-    return out
-
-
-def nearest_ratios(queries: list[Cloud], pool: list[Cloud]) -> list[tuple[float, str]]:
-    """For each query: its nearest pool cloud's Chamfer over the query's floor, and which."""
-    out = []
-    for q in queries:
-        rough = [chamfer_to(q.coarse_tree, q.coarse, c.coarse_tree, c.coarse) for c in pool]
-        near = np.argsort(rough, kind="stable")[:SHORTLIST]
-        d = [chamfer_to(q.tree, q.points, pool[j].tree, pool[j].points) for j in near]
-        k = int(np.argmin(d))
-        out.append((d[k] / q.floor, pool[near[k]].source))
-    return out
 
 
 def card_stats(hairstyles: list[Hairstyle]) -> dict[str, np.ndarray]:
@@ -286,6 +220,18 @@ def style_of(p: SynthesizeParams, source: str) -> str:
     return design_character(rng, index, Kind.CLEAN, p).style
 
 
+def scores(real_clouds, hs: list[Hairstyle], p: SynthesizeParams, args) -> dict:
+    """A generated corpus against the real files: every file's nearest ratio and its
+    nearest's style, the per-card medians and the length shares."""
+    near = nearest_ratios(real_clouds, clouds_of(hs, args.points, floors=False))
+    return {
+        "ratios": [r for r, _ in near],
+        "medians": {k: float(v) for k, v in medians(card_stats(hs)).items()},
+        "shares": shares(length_classes(hs)).tolist(),
+        "nearest": [style_of(p, source) for _, source in near],
+    }
+
+
 def scorer(real_clouds, args, gen_params: Params, version: str):
     """``evaluate(overrides) -> Scored``: a candidate's corpus built and scored against
     every real file; the scores are cached under .bench/ beside the built corpus."""
@@ -297,24 +243,18 @@ def scorer(real_clouds, args, gen_params: Params, version: str):
         cached = CACHE / f"{built_tag(args, args.seed, name, version)}-score-{real_key}.json"
         if cached.exists():
             d = json.loads(cached.read_text())
-            ratios, shares_ = np.array(d["ratios"]), np.array(d["shares"])
-            return fit.Scored(overrides, ratios, d["medians"], shares_, d["nearest"])
-        hs = generated_corpus(args, gen_params, version, overrides, name)
-        pool = clouds_of(hs, args.points, floors=False)
-        near = nearest_ratios(real_clouds, pool)
-        ratios = np.array([r for r, _ in near])
-        p = dataclasses.replace(default_params().synthesize, **overrides, seed=args.seed)
-        styles = [style_of(p, source) for _, source in near]
-        med = {k: float(v) for k, v in medians(card_stats(hs)).items()}
-        sh = shares(length_classes(hs))
-        out = {"ratios": ratios.tolist(), "medians": med, "shares": sh.tolist(), "nearest": styles}
-        cached.write_text(json.dumps(out))
-        print(
-            f"  built {name or 'base':>8}: median {np.median(ratios):.2f}, worst "
-            f"{ratios.max():.2f}",
-            flush=True,
-        )
-        return fit.Scored(overrides, ratios, med, sh, styles)
+        else:
+            hs = generated_corpus(args, gen_params, version, overrides, name)
+            p = dataclasses.replace(default_params().synthesize, **overrides, seed=args.seed)
+            d = scores(real_clouds, hs, p, args)
+            cached.write_text(json.dumps(d))
+            print(
+                f"  built {name or 'base':>8}: median {np.median(d['ratios']):.2f}, worst "
+                f"{max(d['ratios']):.2f}",
+                flush=True,
+            )
+        ratios, shares_ = np.array(d["ratios"]), np.array(d["shares"])
+        return fit.Scored(overrides, ratios, d["medians"], shares_, d["nearest"])
 
     return evaluate
 
@@ -324,7 +264,8 @@ def search(real, real_clouds, args, gen_params: Params, version: str) -> dict:
     base = default_params().synthesize
     real_set = fit.RealSet([card_stats([h]) for h in real], length_classes(real))
     evaluate = scorer(real_clouds, args, gen_params, version)
-    pool = [evaluate(c) for c in fit.candidates(base, args.candidates, args.fit_seed)]
+    own = evaluate({})  # params.yaml's own: measured, never a candidate
+    pool = [evaluate(c) for c in fit.candidates(args.candidates, args.fit_seed)]
     fold_files = fit.folds(len(real), args.folds, args.fit_seed)
     cv = fit.cross_validate(base, pool, real_set, fold_files, evaluate)
     for f, (files, c) in enumerate(zip(fold_files, cv.fits, strict=True)):
@@ -340,7 +281,7 @@ def search(real, real_clouds, args, gen_params: Params, version: str) -> dict:
         f"\ncross-validated ({args.folds} folds): median {np.median(cv.held):.2f}, worst "
         f"{cv.held.max():.2f}; fitted on all {len(real)} files: median "
         f"{np.median(best.ratios):.2f}, worst {best.ratios.max():.2f}; params.yaml's own: "
-        f"median {np.median(pool[0].ratios):.2f}, worst {pool[0].ratios.max():.2f}"
+        f"median {np.median(own.ratios):.2f}, worst {own.ratios.max():.2f}"
     )
     print("\nthe fit on all files, per card (medians), and the length shares:")
     everyone = np.arange(len(real))

@@ -3,18 +3,20 @@
 A fit, on a set of real files, sees no file outside the set:
 
 1. a seeded random search: ``candidates`` draws grammar params (the scales and the style
-   mix of ``synthesize``) around params.yaml's without looking at any file; each one's
-   corpus is built and scored once (the pool is shared by every fit); the fit starts
-   from the candidate with the best score on its files;
+   mix of ``synthesize``) around the grammar's own (:func:`origin`: every scale 1, every
+   style the same weight), never around params.yaml's, which is itself a fit on files a
+   fold holds out; each one's corpus is built and scored once (the pool is shared by
+   every fit); the fit starts from the candidate with the best score on its files;
 2. the style mix: each style's weight becomes the share of its files whose nearest
    generated hairstyle is of that style (with a prior of one file per style, the weight
    kept for hair the set does not show), built and scored;
-3. moment matching from the better of the two: each scale moves by the ratio of its
-   files' per-card median to the corpus's (``MATCHED``), built and scored; the fit is the
-   best-scoring of the three.
+3. moment matching, ``MATCH_STEPS`` times from the best so far: each scale moves by the
+   ratio of its files' per-card median to the corpus's (``MATCHED``), built and scored;
+   the fit is the best-scoring of them all.
 
 A fold's fit is made on the other folds' files, then the held fold is measured with it;
-the fit on all files is the params to put in params.yaml.
+the fit on all files is what params.yaml may take, once its distribution is within the
+tolerances.
 """
 
 from __future__ import annotations
@@ -52,17 +54,25 @@ SHARE_TOLERANCE = 0.10
 FITTED_STATS = ("points", "width", "turning", "root_depth", "arc_length", "cards")
 
 
-def candidates(base: SynthesizeParams, n: int, seed: int) -> list[dict[str, float]]:
-    """``n`` sets of ``synthesize`` overrides; the first is params.yaml's own (empty)."""
+def origin() -> dict[str, float]:
+    """The grammar's own params, fitted to nothing: every scale 1, every style alike."""
+    weight = round(1.0 / len(STYLES), 3)
+    return {k: 1.0 for k in SCALES} | {k: weight for k in STYLE_WEIGHTS}
+
+
+def candidates(n: int, seed: int) -> list[dict[str, float]]:
+    """``n`` sets of ``synthesize`` overrides drawn around :func:`origin`; the first is
+    the origin itself."""
     rng = np.random.default_rng(seed)
-    out: list[dict[str, float]] = [{}]
+    start = origin()
+    out = [start]
     for _ in range(n - 1):
         c = {
-            k: round(getattr(base, k) * float(np.exp(rng.uniform(-SCALE_STEP, SCALE_STEP))), 3)
+            k: round(start[k] * float(np.exp(rng.uniform(-SCALE_STEP, SCALE_STEP))), 3)
             for k in SCALES
         }
         for k in STYLE_WEIGHTS:
-            w = max(getattr(base, k), WEIGHT_FLOOR)
+            w = max(start[k], WEIGHT_FLOOR)
             c[k] = round(w * float(np.exp(rng.uniform(-WEIGHT_STEP, WEIGHT_STEP))), 3)
         out.append(c)
     return out
@@ -161,8 +171,8 @@ MATCHED = {
     "length_scale": ("arc_length", 1.3),
     "cards_scale": ("cards", 1.0),
 }
-#: the moment-matching steps (one); a factor's move per step is capped (a quarter either way)
-MATCH_STEPS = 1
+#: the moment-matching steps; a factor's move per step is capped (a quarter either way)
+MATCH_STEPS = 3
 MAX_MOVE = 1.25
 #: the style mix's prior: one file's worth of nearest hairstyles per style, so that a
 #: style no fitted file is nearest to keeps a share for the files it might serve

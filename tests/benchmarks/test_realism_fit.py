@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 import numpy as np
@@ -58,7 +59,7 @@ def toy_real(rng) -> fit.RealSet:
 def test_the_held_fold_never_guides_its_fit():
     rng = np.random.default_rng(0)
     real = toy_real(rng)
-    cands = fit.candidates(BASE, 6, seed=3)
+    cands = fit.candidates(6, seed=3)
     folds = fit.folds(N_FILES, 4, seed=1)
     cv = fit.cross_validate(BASE, [toy_corpus(c) for c in cands], real, folds, toy_corpus)
     assert sorted(np.concatenate(folds).tolist()) == list(range(N_FILES))
@@ -93,3 +94,23 @@ def test_moment_matching_brings_the_medians_within_ten_percent():
     want = real.medians(everyone)
     for key in fit.FITTED_STATS:
         assert abs(np.log(c.medians[key] / want[key])) < np.log(1.1), key
+
+
+def test_params_yaml_never_guides_the_cross_validation():
+    # params.yaml is itself a fit on every file, the held ones included: the search starts
+    # from the grammar's own params, so any params.yaml gives the same folds' fits
+    assert fit.candidates(6, seed=3)[0] == fit.origin()
+    assert {fit.origin()[k] for k in fit.SCALES} == {1.0}
+    assert len({fit.origin()[k] for k in fit.STYLE_WEIGHTS}) == 1
+    real = toy_real(np.random.default_rng(4))
+    folds = fit.folds(N_FILES, 3, seed=2)
+    cands = fit.candidates(6, seed=3)
+    held = []
+    for base in (BASE, dataclasses.replace(BASE, style_bob=5.0, length_scale=2.0)):
+
+        def evaluate(over, base=base):
+            return toy_corpus(fit.full(base, over))
+
+        cv = fit.cross_validate(base, [evaluate(c) for c in cands], real, folds, evaluate)
+        held.append(cv.held)
+    np.testing.assert_array_equal(held[0], held[1])
