@@ -261,13 +261,12 @@ def scorer(real_clouds, args, gen_params: Params, version: str):
 
 def search(real, real_clouds, args, gen_params: Params, version: str) -> dict:
     """The fit of the grammar's params (benchmarks.realism_fit), cross-validated."""
-    base = default_params().synthesize
     real_set = fit.RealSet([card_stats([h]) for h in real], length_classes(real))
     evaluate = scorer(real_clouds, args, gen_params, version)
     own = evaluate({})  # params.yaml's own: measured, never a candidate
     pool = [evaluate(c) for c in fit.candidates(args.candidates, args.fit_seed)]
     fold_files = fit.folds(len(real), args.folds, args.fit_seed)
-    cv = fit.cross_validate(base, pool, real_set, fold_files, evaluate)
+    cv = fit.cross_validate(pool, real_set, fold_files, evaluate)
     for f, (files, c) in enumerate(zip(fold_files, cv.fits, strict=True)):
         held = cv.held[files]
         print(
@@ -288,7 +287,7 @@ def search(real, real_clouds, args, gen_params: Params, version: str) -> dict:
     print_distribution(
         medians(card_stats(real)), real_set.shares(everyone), best.medians, best.shares
     )
-    params = fit.full(base, best.overrides)
+    params = fit.full(best.overrides)
     print(f"\nsynthesize params of the fit on all files: {json.dumps(params)}")
     return {
         "folds": args.folds,

@@ -27,7 +27,6 @@ import json
 
 import numpy as np
 
-from pipeline.run.params import SynthesizeParams
 from stages.synthesize.styles import STYLES
 
 #: the grammar's scales the search moves (``synthesize.<name>``)
@@ -143,7 +142,6 @@ class CrossValidated:
 
 
 def cross_validate(
-    base: SynthesizeParams,
     pool: list[Scored],
     real: RealSet,
     fold_files: list[np.ndarray],
@@ -154,10 +152,10 @@ def cross_validate(
     held = np.full(n, np.nan)
     fits = []
     for test in fold_files:
-        f = fit(base, pool, real, np.setdiff1d(everyone, test), evaluate)
+        f = fit(pool, real, np.setdiff1d(everyone, test), evaluate)
         fits.append(f)
         held[test] = f.ratios[test]
-    return CrossValidated(held, fits, fit(base, pool, real, everyone, evaluate))
+    return CrossValidated(held, fits, fit(pool, real, everyone, evaluate))
 
 
 #: each scale, the per-card median (or cards per hairstyle) it is matched to, and the
@@ -179,16 +177,15 @@ MAX_MOVE = 1.25
 MIX_PRIOR = 1.0
 
 
-def full(base: SynthesizeParams, overrides: dict[str, float]) -> dict[str, float]:
-    """Every searched param's value: params.yaml's, then ``overrides``."""
-    return {k: float(overrides.get(k, getattr(base, k))) for k in (*SCALES, *STYLE_WEIGHTS)}
+def full(overrides: dict[str, float]) -> dict[str, float]:
+    """Every searched param's value: the origin's, then ``overrides`` (never params.yaml's)."""
+    x = origin()
+    return {k: float(overrides.get(k, x[k])) for k in (*SCALES, *STYLE_WEIGHTS)}
 
 
-def matched(
-    base: SynthesizeParams, c: Scored, real: RealSet, files: np.ndarray
-) -> dict[str, float]:
+def matched(c: Scored, real: RealSet, files: np.ndarray) -> dict[str, float]:
     """The overrides one moment-matching step of the scales makes from ``c`` on ``files``."""
-    x = full(base, c.overrides)
+    x = full(c.overrides)
     want = real.medians(files)
     for key, (stat, power) in MATCHED.items():
         move = (want[stat] / max(c.medians[stat], 1e-9)) ** power
@@ -196,9 +193,9 @@ def matched(
     return x
 
 
-def mixed(base: SynthesizeParams, c: Scored, files: np.ndarray) -> dict[str, float]:
+def mixed(c: Scored, files: np.ndarray) -> dict[str, float]:
     """``c``'s overrides with the style mix of ``files``' nearest generated hairstyles."""
-    x = full(base, c.overrides)
+    x = full(c.overrides)
     counts = {s: MIX_PRIOR for s in STYLES}
     for i in files:
         counts[c.nearest[i]] += 1.0
@@ -207,7 +204,6 @@ def mixed(base: SynthesizeParams, c: Scored, files: np.ndarray) -> dict[str, flo
 
 
 def fit(
-    base: SynthesizeParams,
     pool: list[Scored],
     real: RealSet,
     files: np.ndarray,
@@ -216,9 +212,9 @@ def fit(
     """The fit on ``files`` alone: the pool's best, its style mix, then moment matching.
     ``evaluate(overrides) -> Scored`` builds and scores a corpus (cached)."""
     start = min(pool, key=lambda c: score(c, real, files))
-    steps = {"searched": start, "mixed": evaluate(mixed(base, start, files))}
+    steps = {"searched": start, "mixed": evaluate(mixed(start, files))}
     for k in range(MATCH_STEPS):
         best = min(steps.values(), key=lambda c: score(c, real, files))
-        steps[f"matched {k + 1}"] = evaluate(matched(base, best, real, files))
+        steps[f"matched {k + 1}"] = evaluate(matched(best, real, files))
     step = min(steps, key=lambda k: score(steps[k], real, files))
     return dataclasses.replace(steps[step], step=step)

@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 
 import numpy as np
 
 from benchmarks import realism_fit as fit
-from pipeline.run.params import default_params
 from stages.synthesize.styles import STYLES
 
-BASE = default_params().synthesize
 N_FILES = 12
 LONG = ("long_straight", "wavy_long", "hime", "ponytail", "twin_tails")
 
@@ -19,7 +16,7 @@ LONG = ("long_straight", "wavy_long", "hime", "ponytail", "twin_tails")
 def toy_corpus(overrides: dict[str, float], noise: dict[int, float] | None = None) -> fit.Scored:
     """A stand-in for a built corpus: its medians follow its scales (as the grammar's
     do), its ratios are a fixed function of its params; ``noise`` rescales some files'."""
-    x = fit.full(BASE, overrides)
+    x = fit.full(overrides)
     medians = {
         "points": 25.0 / x["spacing_scale"],
         "width": 0.019 * x["width_scale"],
@@ -61,7 +58,7 @@ def test_the_held_fold_never_guides_its_fit():
     real = toy_real(rng)
     cands = fit.candidates(6, seed=3)
     folds = fit.folds(N_FILES, 4, seed=1)
-    cv = fit.cross_validate(BASE, [toy_corpus(c) for c in cands], real, folds, toy_corpus)
+    cv = fit.cross_validate([toy_corpus(c) for c in cands], real, folds, toy_corpus)
     assert sorted(np.concatenate(folds).tolist()) == list(range(N_FILES))
     assert not np.isnan(cv.held).any()
     for k, test in enumerate(folds):
@@ -78,7 +75,7 @@ def test_the_held_fold_never_guides_its_fit():
 
         pool = [evaluate(c) for c in cands]
         train = np.setdiff1d(np.arange(N_FILES), test)
-        again = fit.fit(BASE, pool, scrambled, train, evaluate)
+        again = fit.fit(pool, scrambled, train, evaluate)
         assert again.overrides == cv.fits[k].overrides, k
         # ... and the held files are measured with it
         np.testing.assert_array_equal(cv.held[test], toy_corpus(cv.fits[k].overrides).ratios[test])
@@ -90,7 +87,7 @@ def test_moment_matching_brings_the_medians_within_ten_percent():
     everyone = np.arange(N_FILES)
     c = toy_corpus({})
     for _ in range(4):
-        c = toy_corpus(fit.matched(BASE, c, real, everyone))
+        c = toy_corpus(fit.matched(c, real, everyone))
     want = real.medians(everyone)
     for key in fit.FITTED_STATS:
         assert abs(np.log(c.medians[key] / want[key])) < np.log(1.1), key
@@ -98,19 +95,15 @@ def test_moment_matching_brings_the_medians_within_ten_percent():
 
 def test_params_yaml_never_guides_the_cross_validation():
     # params.yaml is itself a fit on every file, the held ones included: the search starts
-    # from the grammar's own params, so any params.yaml gives the same folds' fits
+    # from the grammar's own params, and every candidate and every fit names every
+    # searched param, so none of them falls back to params.yaml's
     assert fit.candidates(6, seed=3)[0] == fit.origin()
     assert {fit.origin()[k] for k in fit.SCALES} == {1.0}
     assert len({fit.origin()[k] for k in fit.STYLE_WEIGHTS}) == 1
+    searched = {*fit.SCALES, *fit.STYLE_WEIGHTS}
+    cands = fit.candidates(6, seed=3)
+    assert all(set(c) == searched for c in cands)
     real = toy_real(np.random.default_rng(4))
     folds = fit.folds(N_FILES, 3, seed=2)
-    cands = fit.candidates(6, seed=3)
-    held = []
-    for base in (BASE, dataclasses.replace(BASE, style_bob=5.0, length_scale=2.0)):
-
-        def evaluate(over, base=base):
-            return toy_corpus(fit.full(base, over))
-
-        cv = fit.cross_validate(base, [evaluate(c) for c in cands], real, folds, evaluate)
-        held.append(cv.held)
-    np.testing.assert_array_equal(held[0], held[1])
+    cv = fit.cross_validate([toy_corpus(c) for c in cands], real, folds, toy_corpus)
+    assert all(set(f.overrides) == searched for f in (*cv.fits, cv.fit_all))
