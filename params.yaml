@@ -20,8 +20,8 @@ synthesize:
   share_nan: 0.01
   share_duplicate: 0.02
   # the style mix (relative weights) and the bang variants (shares; the rest straight);
-  # the mix and the scales below: the fit of `python -m benchmarks.realism --folds 4` on
-  # the real files of ../shared/real-vroid (docs/benchmarks.md)
+  # the mix and the scales below: a fit on every real file of ../shared/real-vroid by the
+  # steps of benchmarks/realism_fit.py, from an earlier fit (docs/benchmarks.md, realism)
   style_long_straight: 0.017
   style_bob: 0.431
   style_short_spiky: 0.017
