@@ -40,11 +40,10 @@ SCALES = (
     "crown_scale",
 )
 STYLE_WEIGHTS = tuple(f"style_{s}" for s in STYLES)
-#: how far a candidate's scale moves from params.yaml's (a factor up to e^0.3 = 1.35 either
-#: way) and a style's weight (up to e^1.2 = 3.3); a style of weight 0 starts from 0.02
+#: how far a candidate's scale moves from the origin's (a factor up to e^0.3 = 1.35 either
+#: way) and a style's weight (up to e^1.2 = 3.3)
 SCALE_STEP = 0.3
 WEIGHT_STEP = 1.2
-WEIGHT_FLOOR = 0.02
 #: the distribution's tolerances the score penalizes beyond: a per-card median more than
 #: 10% off the real one, a length share more than 10 points off
 MEDIAN_TOLERANCE = np.log(1.1)
@@ -71,8 +70,7 @@ def candidates(n: int, seed: int) -> list[dict[str, float]]:
             for k in SCALES
         }
         for k in STYLE_WEIGHTS:
-            w = max(start[k], WEIGHT_FLOOR)
-            c[k] = round(w * float(np.exp(rng.uniform(-WEIGHT_STEP, WEIGHT_STEP))), 3)
+            c[k] = round(start[k] * float(np.exp(rng.uniform(-WEIGHT_STEP, WEIGHT_STEP))), 3)
         out.append(c)
     return out
 
